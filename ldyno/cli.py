@@ -22,6 +22,8 @@ log = logging.getLogger("ldyno")
 EPILOG_SYNTH = """examples:
   ldyno-vio synth --out /tmp/room --duration-s 30
   ldyno-vio synth --out /tmp/room_k --format kitti --seed 3 --distractors 3
+  ldyno-vio synth --replay ../shared/data/euroc_V1_01_easy_micro --out /tmp/v101_replay   # real V1_01 flight + IMU
+  ldyno-vio synth --replay ../shared/data/euroc_V1_01_easy_micro --seed 301 --cam-offset-ms 2.5 --out /tmp/v101_off
 """
 EPILOG_INFO = """examples:
   ldyno-vio info --dataset euroc --path ../shared/data/euroc_V1_01_easy_micro
@@ -178,8 +180,15 @@ def build_parser() -> argparse.ArgumentParser:
 # ------------------------------------------------------------------------------------ handlers
 
 def _cmd_synth(args: argparse.Namespace) -> int:
+    if args.replay is not None:
+        from ldyno.data.synthetic.replay import replay_config_from_args, generate_replay
+        out = generate_replay(replay_config_from_args(args), Path(args.out), force=args.force, progress=not args.quiet)
+        print(f"wrote {out}")
+        return 0
     from ldyno.data.synthetic.config import synth_config_from_args
     from ldyno.data.synthetic.generate import generate
+    if args.cam_offset_ms:
+        raise InputError("--cam-offset-ms applies only with --replay")
     cfg = synth_config_from_args(args)
     out = generate(cfg, Path(args.out), force=args.force, progress=not args.quiet)
     print(f"wrote {out}")

@@ -92,10 +92,11 @@ def add_synth_arguments(p: argparse.ArgumentParser) -> None:
     """The ``synth`` flags (``--out``/``--force``/``--seed``/``--quiet`` come from the CLI's common set)."""
     d = SynthConfig()
     p.add_argument("--scene", default=d.scene, choices=SCENES, help="scene to render (default %(default)s)")
-    p.add_argument("--duration-s", type=float, default=d.duration_s, help="sequence length in s (default %(default)s)")
+    p.add_argument("--duration-s", type=float, default=None,
+                   help=f"sequence length in s (default {d.duration_s:g}; with --replay: the whole flight)")
     p.add_argument("--still-s", type=float, default=d.still_s, help="still start in s (default %(default)s)")
-    p.add_argument("--distractors", type=int, default=d.distractors,
-                   help=f"independently moving objects, 0..{MAX_DISTRACTORS} (default %(default)s)")
+    p.add_argument("--distractors", type=int, default=None,
+                   help=f"independently moving objects, 0..{MAX_DISTRACTORS} (default {d.distractors}; 3 with --replay)")
     p.add_argument("--imu-noise", default=d.imu_noise,
                    help="none | euroc | <N>x (EuRoC ADIS16448 densities times N) (default %(default)s)")
     p.add_argument("--format", default=d.format, choices=FORMATS, help="output layout (default %(default)s)")
@@ -104,11 +105,17 @@ def add_synth_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-distortion", action="store_true", help="store undistorted (pinhole) images")
     p.add_argument("--image-noise", type=float, default=d.image_noise_std,
                    help="pixel noise std in grey levels (default %(default)s)")
+    p.add_argument("--replay", metavar="SEQ", default=None,
+                   help="render along the real flight of the EuRoC folder SEQ (needs imu0 and "
+                        "state_groundtruth_estimate0), keeping its IMU unchanged; --distractors defaults to 3")
+    p.add_argument("--cam-offset-ms", type=float, default=0.0,
+                   help="with --replay: each frame this many ms after its IMU sample (default %(default)s)")
 
 
 def synth_config_from_args(args: argparse.Namespace) -> SynthConfig:
     """Map parsed ``synth`` flags onto :class:`SynthConfig` (InputError on bad values)."""
+    d = default_synth_config()
     return dataclasses.replace(
-        default_synth_config(), scene=args.scene, seed=args.seed, duration_s=args.duration_s,
-        still_s=args.still_s, distractors=args.distractors, imu_noise=args.imu_noise, format=args.format,
+        d, scene=args.scene, seed=args.seed, duration_s=d.duration_s if args.duration_s is None else args.duration_s,
+        still_s=args.still_s, distractors=d.distractors if args.distractors is None else args.distractors, imu_noise=args.imu_noise, format=args.format,
         width=args.width, height=args.height, distort=not args.no_distortion, image_noise_std=args.image_noise)
