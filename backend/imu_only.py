@@ -23,9 +23,49 @@ PRIOR_VEL_SIGMA = 1e-4                                # m/s
 PRIOR_BIAS_SIGMAS = np.array([1e-3] * 3 + [1e-4] * 3)   # accel m/s², gyro rad/s
 
 
-def still_start(samples: ImuSamples, t_ns: int, still_s: float = 1.0, gravity_m_s2: float = 9.81) -> StartState:
+STILL_BLOCK_S = 0.1              # still detection: the IMU is averaged over blocks this long (rotor vibration
+                                 #   averages out; a real MAV idling on the ground shakes by ~1 m/s² sample to sample)
+STILL_GYRO_STD_RAD_S = 0.02      # … still while the block means of the gyro vary by less than this (std, per axis)
+STILL_ACCEL_STD_M_S2 = 0.25      # … and those of the accelerometer by less than this
+# (EuRoC V1_01 idling: ≤ 0.007 rad/s and ≤ 0.10 m/s²; in flight ≥ 0.035 rad/s or ≥ 0.5 m/s² over 1 s windows)
+
+
+def still_duration_s(samples: ImuSamples, t_ns: int, window_s: float = 1.0, max_s: float = 10.0) -> float:
+    """How long the body stays still from ``t_ns`` on, by the IMU alone (0.0 = not still for ``window_s``).
+
+    A sliding ``window_s`` window (steps of one block) is still when the standard deviations of the block means
+    of gyro and accelerometer stay under ``STILL_GYRO_STD_RAD_S`` / ``STILL_ACCEL_STD_M_S2``; the still span is
+    the union of the still windows that follow each other from ``t_ns``, at most ``max_s``."""
+    t = samples.t_ns
+    block_ns = int(STILL_BLOCK_S * 1e9)
+    n_blocks = int(round(max_s / STILL_BLOCK_S))
+    edges = int(t_ns) + block_ns * np.arange(n_blocks + 1, dtype=np.int64)
+    idx = np.searchsorted(t, edges)
+    g, a = [], []
+    for i in range(n_blocks):
+        sl = slice(idx[i], idx[i + 1])
+        if idx[i + 1] - idx[i] < 2:
+            break
+        g.append(samples.gyro_rad_s[sl].mean(0))
+        a.append(samples.accel_m_s2[sl].mean(0))
+    g, a = np.asarray(g), np.asarray(a)
+    w = int(round(window_s / STILL_BLOCK_S))
+    end = 0
+    for i in range(0, len(g) - w + 1):
+        if i > end:
+            break
+        if g[i:i + w].std(0).max() < STILL_GYRO_STD_RAD_S and a[i:i + w].std(0).max() < STILL_ACCEL_STD_M_S2:
+            end = i + w
+        elif i == 0:
+            return 0.0
+    return end * STILL_BLOCK_S
+
+
+def still_start(samples: ImuSamples, t_ns: int, still_s: float = 1.0, gravity_m_s2: float = 9.81,
+                estimate_gyro_bias: bool = False) -> StartState:
     """Start state from a still interval ``[t_ns, t_ns + still_s]``: roll/pitch from the mean specific force
-    (which points up when still), yaw 0, position 0, velocity 0, zero biases."""
+    (which points up when still), yaw 0, position 0, velocity 0, zero accelerometer bias; the gyroscope bias is
+    the mean gyro reading when ``estimate_gyro_bias`` (a still body does not turn), else zero."""
     t = samples.t_ns
     sel = (t >= t_ns) & (t <= t_ns + int(still_s * 1e9))
     if sel.sum() < 2:
@@ -39,7 +79,8 @@ def still_start(samples: ImuSamples, t_ns: int, still_s: float = 1.0, gravity_m_
                     still_s, n)
     R = _rotation_between(f / n, np.array([0.0, 0.0, 1.0]))  # R_world_body: body "up" → world z
     z3 = np.zeros(3)
-    return StartState(int(t_ns), pose_matrix(R, z3), z3.copy(), z3.copy(), z3.copy())
+    bg = samples.gyro_rad_s[sel].mean(axis=0) if estimate_gyro_bias else z3.copy()
+    return StartState(int(t_ns), pose_matrix(R, z3), z3.copy(), bg, z3.copy())
 
 
 def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import B, C, V, X
+from gtsam.symbol_shorthand import B, C, L, V, X
 
 from backend.errors import BackendError
 from backend.imu import (DEFAULT_MAX_GAP_NS, ImuNoiseDensities, ImuSamples, NavStateArrays, bias, check_pose,
@@ -93,6 +93,20 @@ class VioConfig:
     partial_relinearization_check: bool = True  # iSAM2: check only the variables the update touched (cheaper)
     extra_iterations: int = 0             # extra iSAM2 iterations (empty updates) after each frame
     max_imu_gap_ns: int = DEFAULT_MAX_GAP_NS  # an IMU spacing above this between two frames is an error
+    landmarks: bool = True                # projection factors on feature tracks (3-D landmarks, as Kimera-VIO / OKVIS)
+                                          #   beside the two-view factors; they carry the scale and tie far frames
+    pixel_sigma_px: float = 1.0           # landmark reprojection sigma, pixels
+    landmark_huber_k: float = 1.345       # Huber threshold of the reprojection factors, in sigmas
+    landmark_min_obs: int = 3             # a track is triangulated once it has this many observations in the window
+    landmark_min_parallax_deg: float = 1.0   # … and its first and last rays differ by at least this angle
+    landmark_max_reproj_px: float = 2.0   # … and it reprojects within this into every observing frame
+    landmark_depth_m: tuple = (0.2, 40.0) # … at a depth in this range in every observing frame
+    landmark_gate_px: float = 10.0        # a new observation of a landmark further than this from its prediction is
+                                          #   dropped (and ends the track's landmark)
+    landmark_every: int = 3               # landmark observations enter the graph every this many frames (keyframes
+                                          #   at 6.7 Hz for a 20 Hz camera; tracks are followed through every frame)
+    max_landmarks: int = 120              # at most this many landmarks are tracked at once …
+    max_new_landmarks: int = 25           # … and at most this many created per keyframe (longest tracks first)
 
     def __post_init__(self) -> None:
         if not self.lag_s > 0:
@@ -108,6 +122,8 @@ class VioConfig:
             raise BackendError(f"VioConfig.smoother must be 'isam2' or 'fixed_lag', got {self.smoother!r}")
         if self.factorization not in ("QR", "CHOLESKY"):
             raise BackendError(f"VioConfig.factorization must be 'QR' or 'CHOLESKY', got {self.factorization!r}")
+        if self.landmarks and not (self.pixel_sigma_px > 0 and self.landmark_min_obs >= 2):
+            raise BackendError("VioConfig.pixel_sigma_px must be > 0 and landmark_min_obs >= 2")
         if self.ref_inliers < 1 or self.min_inliers < 0:
             raise BackendError("VioConfig.ref_inliers must be >= 1 and min_inliers >= 0")
 
@@ -127,12 +143,33 @@ class TwoViewConstraint:
                                         #   factor constrains the direction only (rotation sigma direction_only_rot_sigma_rad)
 
 
+@dataclass(frozen=True)
+class TrackObservations:
+    """Feature-track observations of one frame, in normalised (undistorted, z = 1) camera coordinates."""
+
+    track_id: np.ndarray               # (M,) int64 track ids (a track = one scene point followed across frames)
+    xy_norm: np.ndarray                # (M,2) observations in the frame being added
+    prev_track_id: np.ndarray | None = None   # (P,) ids of tracks that start in the previous frame …
+    prev_xy_norm: np.ndarray | None = None    # (P,2) … and their observations there
+
+
 class VioSmoother:
     """Fixed-lag visual-inertial smoother (see the module docstring)."""
 
     def __init__(self, config: VioConfig, noise: ImuNoiseDensities, T_body_cam: np.ndarray,
-                 T_body_imu: np.ndarray | None = None):
+                 T_body_imu: np.ndarray | None = None, focal_px: float = 450.0):
         self.config = config
+        self._focal_px = float(focal_px)     # converts pixel sigmas/gates into normalised coordinates
+        self._Kn = gtsam.Cal3_S2(1.0, 1.0, 0.0, 0.0, 0.0)
+        self._pix_noise = gtsam.noiseModel.Robust.Create(
+            gtsam.noiseModel.mEstimator.Huber.Create(config.landmark_huber_k),
+            gtsam.noiseModel.Isotropic.Sigma(2, config.pixel_sigma_px / self._focal_px))
+        self._tracks: dict[int, list] = {}    # track id → [(state number, xy_norm (2,))] not yet in the graph
+        self._lm: dict[int, tuple] = {}       # track id → (landmark number, last observed state number)
+        self._n_lm = 0
+        self._lm_point: dict[int, np.ndarray] = {}   # landmark number → its position when it was created / updated
+        self.landmark_factors = 0             # reprojection factors added
+        self.landmarks_created = 0
         self.noise = noise
         self._T_bc = gtsam.Pose3(check_pose(T_body_cam, "T_body_cam"))
         self._pim = gtsam.PreintegratedImuMeasurements(make_params(noise, T_body_imu),
@@ -159,6 +196,10 @@ class VioSmoother:
         self._t0_ns = 0                       # time origin of the smoother's float timestamps
         self._last: tuple | None = None       # latest (NavState, bias) estimate of the newest state
         self.tracking_failures = 0            # frames added without a visual factor (any reason)
+        self.visual_frames = 0                # frames added with at least one visual factor
+        self.no_visual: dict[str, int] = {}   # frames without a visual factor, by reason (low_parallax,
+                                              #   too_few_inliers, gated, no_result)
+        self._reason = "no_result"
         self.gated_out = 0                    # of those, two-view results rejected by the IMU gate
         self.resets = 0                       # numerical failures of the smoother (window restarted)
         self.zupts = 0                        # frames that received a zero-velocity update
@@ -211,10 +252,12 @@ class VioSmoother:
         s = still_start(self._samples(), int(t_ns), self.config.still_s, self.noise.gravity_m_s2)
         self.initialize(s.t_ns, s.T_world_body, s.v_world, s.gyro_bias, s.accel_bias)
 
-    def add_frame(self, t_ns: int, two_view: TwoViewConstraint | None, stationary: bool = False) -> None:
+    def add_frame(self, t_ns: int, two_view: TwoViewConstraint | None, stationary: bool = False,
+                  tracks: TrackObservations | None = None, no_view_reason: str = "no_result") -> None:
         """A new camera frame at ``t_ns``; ``two_view`` relates an earlier frame (by default the previous one)
-        to this one (None = no result). ``stationary``: the images show no parallax since the previous frame;
-        a zero-velocity update is added if the predicted speed is below ``zupt_max_speed_m_s``."""
+        to this one (None = no result, for ``no_view_reason``). ``stationary``: the images show no parallax since
+        the previous frame; a zero-velocity update is added if the predicted speed is below ``zupt_max_speed_m_s``.
+        ``tracks``: feature-track observations of this frame (landmark factors, when ``config.landmarks``)."""
         start = time.perf_counter()
         if not self._t:
             raise BackendError("VioSmoother.add_frame before initialize")
@@ -240,34 +283,43 @@ class VioSmoother:
             ref = self._state_index(int(two_view.ref_t_ns))
             x_ref = self._read(ref)[0] if ref is not None else None
         factor = None
+        self._reason = no_view_reason if two_view is None else "no_result"
         if ref is not None:
             T_pred = self._T_bc.inverse().compose(x_ref.pose().between(x_pred.pose())).compose(self._T_bc)
             factor = self._visual_factor(ref, k, two_view, T_pred.matrix())
-        if factor is None:
-            self.tracking_failures += 1
-        else:
+        if factor is not None:
             graph.add(factor)
+        ts = (t_ns - self._t0_ns) * 1e-9
+        if self._fixed_lag:
+            self._retire(ts)
+        values = gtsam.Values()
+        stamps = {X(k): ts, V(k): ts, B(k): ts, C(k): ts}
+        n_lm = 0
+        if self.config.landmarks and tracks is not None and k % max(self.config.landmark_every, 1) == 0:
+            n_lm = self._landmark_factors(k, x_pred.pose().compose(self._T_bc), tracks, ts, graph, values, stamps)
+        if factor is None and n_lm == 0:
+            self.tracking_failures += 1
+            self.no_visual[self._reason] = self.no_visual.get(self._reason, 0) + 1
+        else:
+            self.visual_frames += 1
         if stationary and np.linalg.norm(x_pred.velocity()) < self.config.zupt_max_speed_m_s:
             graph.add(gtsam.PriorFactorVector(V(k), np.zeros(3),
                                               gtsam.noiseModel.Isotropic.Sigma(3, self.config.zupt_sigma_m_s)))
             self.zupts += 1
-        values = gtsam.Values()
         values.insert(X(k), x_pred.pose())
         values.insert(V(k), x_pred.velocity())
         values.insert(B(k), b_prev)
         values.insert(C(k), x_pred.pose().compose(self._T_bc))
-        ts = (t_ns - self._t0_ns) * 1e-9
-        if self._fixed_lag:
-            self._retire(ts)
         self._t.append(t_ns)
         try:
-            self._smoother.update(graph, values, {X(k): ts, V(k): ts, B(k): ts, C(k): ts})
+            self._smoother.update(graph, values, stamps)
             for _ in range(self.config.extra_iterations):
                 self._smoother.update()
             nav, b = self._read(k)
         except RuntimeError as exc:  # gtsam's IndeterminantLinearSystemException: restart the window
             nav, b = self._reset(k, x_pred, b_prev, ts, exc)
         self._last = (nav, b)
+        self._lm_point.clear()               # landmark positions are re-read from the smoother when next needed
         self._newest[k] = (nav.pose().matrix(), nav.velocity(), b.gyroscope(), b.accelerometer())
         self._trim_imu(t_ns)
         self.frame_ms.append((time.perf_counter() - start) * 1e3)
@@ -322,7 +374,10 @@ class VioSmoother:
         few inliers, malformed, or rejected by the IMU gate: rotation/direction too far from the
         IMU-predicted relative camera pose)."""
         cfg = self.config
-        if tv is None or tv.n_inliers < max(cfg.min_inliers, 1):
+        if tv is None:
+            return None
+        if tv.n_inliers < max(cfg.min_inliers, 1):
+            self._reason = "too_few_inliers"
             return None
         R = np.asarray(tv.R_cam0_cam1, dtype=np.float64)
         d = None if tv.t_dir_cam0 is None else np.asarray(tv.t_dir_cam0, dtype=np.float64).reshape(-1)
@@ -341,6 +396,7 @@ class VioSmoother:
                 dir_err = np.arccos(np.clip(t_pred @ d / n_pred, -1.0, 1.0))
         if rot_err > cfg.gate_rot_rad or dir_err > cfg.gate_dir_rad:
             self.gated_out += 1
+            self._reason = "gated"
             log.debug("frame %d: two-view result gated out (rotation %.3f rad, direction %.3f rad off the IMU)",
                       k, rot_err, dir_err)
             return None
@@ -359,6 +415,99 @@ class VioSmoother:
         model = gtsam.noiseModel.Robust.Create(self._huber, gtsam.noiseModel.Diagonal.Sigmas(sig))
         E = gtsam.EssentialMatrix(gtsam.Rot3(R), gtsam.Unit3(d))
         return gtsam.EssentialMatrixConstraint(C(ref), C(k), E, model)
+
+    def _landmark_factors(self, k: int, cam_k: gtsam.Pose3, obs: TrackObservations, ts: float,
+                          graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, stamps: dict) -> int:
+        """Add this frame's reprojection factors (observations of live landmarks, and new landmarks triangulated
+        from tracks with enough observations and parallax); returns the number of factors added."""
+        cfg = self.config
+        lag_edge = ts - cfg.lag_s + 1e-6 if self._fixed_lag else -np.inf
+        for tid in [t for t, (_, last_ts) in self._lm.items() if last_ts <= lag_edge]:
+            del self._lm[tid]                  # marginalised with its last observing state: the track starts anew
+        gate = cfg.landmark_gate_px / self._focal_px
+        cams: dict[int, gtsam.Pose3] = {k: cam_k}
+        added = 0
+        live = set()
+        for tid, xy in zip(np.asarray(obs.track_id).tolist(), np.asarray(obs.xy_norm, float)):
+            live.add(tid)
+            if tid in self._lm:
+                lm, _ = self._lm[tid]
+                p = self._lm_point.get(lm)
+                if p is None:
+                    p = self._lm_point[lm] = self._smoother.calculateEstimatePoint3(L(lm))
+                pc = cam_k.transformTo(p)
+                if pc[2] <= 0 or np.hypot(*(pc[:2] / pc[2] - xy)) > gate:
+                    del self._lm[tid]          # lost: a new landmark may start from here
+                    self._tracks[tid] = [(k, xy)]
+                    continue
+                graph.add(gtsam.GenericProjectionFactorCal3_S2(xy, self._pix_noise, C(k), L(lm), self._Kn))
+                self._lm[tid] = (lm, ts)
+                stamps[L(lm)] = ts
+                added += 1
+                continue
+            tr = [o for o in self._tracks.get(tid, []) if o[0] >= self._oldest and o[0] not in self._done]
+            tr.append((k, xy))
+            self._tracks[tid] = tr
+        # new landmarks from the longest tracks with enough observations (capped)
+        cand = sorted((t for t, tr in self._tracks.items() if t in live and len(tr) >= cfg.landmark_min_obs),
+                      key=lambda t: (-len(self._tracks[t]), t))
+        n_new = 0
+        for tid in cand:
+            if n_new >= cfg.max_new_landmarks or len(self._lm) >= cfg.max_landmarks:
+                break
+            tr = self._tracks[tid]
+            for i, _ in tr:
+                if i not in cams:
+                    cams[i] = self._smoother.calculateEstimatePose3(C(i))
+            p = self._triangulate([cams[i] for i, _ in tr], [o for _, o in tr])
+            if p is None:
+                continue
+            lm = self._n_lm
+            self._n_lm += 1
+            values.insert(L(lm), p)
+            stamps[L(lm)] = ts
+            for i, o in tr:
+                graph.add(gtsam.GenericProjectionFactorCal3_S2(o, self._pix_noise, C(i), L(lm), self._Kn))
+            self._lm[tid] = (lm, ts)
+            del self._tracks[tid]
+            self.landmarks_created += 1
+            n_new += 1
+            added += len(tr)
+        for tid in [t for t in self._tracks if t not in live]:
+            del self._tracks[tid]              # not seen in this frame: the track ended
+        for tid in [t for t in self._lm if t not in live]:
+            del self._lm[tid]                  # (its landmark stays in the graph, with the observations it has)
+        self.landmark_factors += added
+        return added
+
+    def _triangulate(self, cams: list, xys: list) -> np.ndarray | None:
+        """Linear (DLT) triangulation of one point seen by camera poses ``cams`` (T_world_cam) at normalised ``xys``;
+        None unless its rays span ``landmark_min_parallax_deg``, it lies at a sane depth and reprojects well."""
+        cfg = self.config
+        T = [c.matrix() for c in cams]
+        rays = []
+        A = []
+        for Twc, xy in zip(T, xys):
+            Tcw = np.linalg.inv(Twc)
+            P = Tcw[:3]
+            A.append(xy[0] * P[2] - P[0])
+            A.append(xy[1] * P[2] - P[1])
+            b = Twc[:3, :3] @ np.array([xy[0], xy[1], 1.0])
+            rays.append(b / np.linalg.norm(b))
+        cosang = float(np.clip(rays[0] @ rays[-1], -1.0, 1.0))
+        if np.degrees(np.arccos(cosang)) < cfg.landmark_min_parallax_deg:
+            return None
+        X_h = np.linalg.svd(np.asarray(A))[2][-1]
+        if abs(X_h[3]) < 1e-12:
+            return None
+        p = X_h[:3] / X_h[3]
+        lo, hi = cfg.landmark_depth_m
+        tol = cfg.landmark_max_reproj_px / self._focal_px
+        for Twc, xy in zip(T, xys):
+            pc = Twc[:3, :3].T @ (p - Twc[:3, 3])
+            if not lo <= pc[2] <= hi or np.hypot(*(pc[:2] / pc[2] - xy)) > tol:
+                return None
+        return p
 
     def _new_smoother(self):
         if self.config.smoother == "fixed_lag":
@@ -381,6 +530,8 @@ class VioSmoother:
                     self._done[i] = self._newest[i]
         self._oldest = k
         self._smoother = self._new_smoother()
+        self._lm.clear()
+        self._tracks.clear()
         graph = gtsam.NonlinearFactorGraph()
         sig = np.array([cfg.reset_rot_sigma_rad] * 3 + [cfg.reset_pos_sigma_m] * 3)
         graph.add(gtsam.PriorFactorPose3(X(k), x_pred.pose(), gtsam.noiseModel.Diagonal.Sigmas(sig)))
@@ -442,6 +593,9 @@ class _Isam2Window:
 
     def calculateEstimateConstantBias(self, key):
         return self._isam.calculateEstimateConstantBias(key)
+
+    def calculateEstimatePoint3(self, key):
+        return self._isam.calculateEstimatePoint3(key)
 
     def calculateEstimate(self):
         return self._isam.calculateEstimate()

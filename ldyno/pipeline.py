@@ -28,6 +28,8 @@ log = logging.getLogger(__name__)
 
 MASKS = ("learned", "none", "random", "oracle")
 BACKENDS = ("vio", "vo", "imu")
+INITS = ("auto", "still", "groundtruth")
+NO_VISUAL_REASONS = ("low_parallax", "too_few_inliers", "gated", "no_result")
 SHIPPED_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "ldyno_synth.pt"
 DEFAULT_RANDOM_GRID = (15, 24)  # block grid of the random mask when no checkpoint fixes one (= ModelConfig's)
 
@@ -44,7 +46,11 @@ class RunConfig:
     keep_ratio: float = 0.51               # fraction of the image area the mask keeps (learned, random)
     backend: str = "vio"                   # vio (visual-inertial) | vo (two-view chain) | imu (IMU only)
     scale: str = "groundtruth"             # vo only: translation scale from ground truth, or "none" (Sim(3) eval)
-    init: str = "groundtruth"              # first state: groundtruth (when present) | still (gravity from the still start)
+    init: str = "auto"                     # first state: auto (the robot's own sensors: a still start found in the
+                                           #   IMU) | still (assume the first still_s seconds are still) |
+                                           #   groundtruth (evaluation aid: the true first state; recorded as such)
+    cam_imu_offset_ns: int = 0             # camera–IMU time offset: a frame stamped t_cam was taken at IMU time
+                                           #   t_cam + cam_imu_offset_ns (Kalibr's timeshift_cam_imu)
     checkpoint: Optional[str] = None       # learned mask weights; None = the shipped checkpoint
     attention_smoothing: float = 0.9       # EMA of attention scores across frames, in [0, 1) (0.9 measured better
                                            #   than none on the held-out sequence: ldyno/checkpoints/README.md)
@@ -80,8 +86,8 @@ class RunConfig:
             raise InputError(f"unknown scale '{self.scale}' (groundtruth or none)")
         if self.vio_two_view not in ("imu_rotation", "essential"):
             raise InputError(f"unknown vio_two_view '{self.vio_two_view}' (imu_rotation or essential)")
-        if self.init not in ("groundtruth", "still"):
-            raise InputError(f"unknown init '{self.init}' (groundtruth or still)")
+        if self.init not in INITS:
+            raise InputError(f"unknown init '{self.init}' (one of {', '.join(INITS)})")
         if not 0.0 < self.keep_ratio <= 1.0:
             raise InputError(f"keep_ratio must be in (0, 1], got {self.keep_ratio}")
         if self.max_frames is not None and self.max_frames < 2:
@@ -266,7 +272,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool) -> RunResult:
         idx = idx[: cfg.max_frames]
     if len(idx) < 2:
         raise InputError(f"needs at least 2 frames from frame {cfg.first_frame}, the sequence has {n_all}", seq.path)
-    t_frames = images.t_ns[idx]
+    t_frames = frame_times_imu(images.t_ns, cfg)[idx]
     hw = (cam.height, cam.width)
     has_gt = seq.groundtruth is not None
     if cfg.backend == "vo" and cfg.scale == "groundtruth" and not has_gt:
@@ -287,7 +293,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool) -> RunResult:
             raise InputError("IMU does not cover the frames used "
                              f"(IMU {samples.t_ns[0]}…{samples.t_ns[-1]}, frames {t_frames[0]}…{t_frames[-1]})",
                              seq.path)
-        vio = VioSmoother(cfg.vio, imu_noise_of(seq), cam.T_body_cam, seq.imu.T_body_imu)
+        vio = VioSmoother(cfg.vio, imu_noise_of(seq), cam.T_body_cam, seq.imu.T_body_imu, focal_px=float(cam.K[0, 0]))
         imu_cursor = 0
 
     focal = float(cam.K[0, 0])
@@ -301,6 +307,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool) -> RunResult:
         return m, dist, kp0, kp1, result
 
     kf = None                      # vio keyframe: (t_ns, features, loop index)
+    tracker = _Tracks(cam.undistort_points)
 
     def keyframe_constraint(feat, t: int, consecutive, j: int):
         """The smoother's two-view constraint keyframe → frame at ``t`` (None when unusable) and the parallax (px)
@@ -315,24 +322,24 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool) -> RunResult:
         T_pred = vio.predict_T_cam0_cam1(ref_t, t)
         par = geometry.parallax_given_rotation(n0, n1, T_pred[:3, :3]) if T_pred is not None else None
         if par is None:            # keyframe no longer a state, or nothing matched it: a new keyframe follows
-            return None, np.inf
+            return None, np.inf, "no_result"
         par_px = par * focal
         if par_px < cfg.min_direction_parallax_px:
-            return None, par_px
+            return None, par_px, "low_parallax"
         if cfg.vio_two_view == "imu_rotation":
             d = geometry.direction_given_rotation(n0, n1, T_pred[:3, :3], focal_px=focal,
                                                   threshold_px=cfg.geometry.ransac_threshold_px,
                                                   min_parallax_px=cfg.min_direction_parallax_px, seed=cfg.seed + j)
             if d is None:
-                return None, par_px
+                return None, par_px, "too_few_inliers"
             return TwoViewConstraint(T_pred[:3, :3], d.t_dir_cam0, d.n_inliers, ref_t_ns=ref_t, parallax_px=par_px,
-                                     direction_only=True), par_px
+                                     direction_only=True), par_px, ""
         if tv_e is None:
             tv_e = geometry.two_view(n0, n1, cfg.geometry, focal_px=focal)
         if tv_e is None or not tv_e.translation_ok:
-            return None, par_px
+            return None, par_px, "no_result" if tv_e is None else "low_parallax"
         return TwoViewConstraint(tv_e.R_cam0_cam1, tv_e.t_dir_cam0, tv_e.n_inliers, ref_t_ns=ref_t,
-                                 parallax_px=par_px), par_px
+                                 parallax_px=par_px), par_px, ""
     per_pair: list[dict] = []
     scores_all, cells_all = [], []
     front_ms, att_ms, back_ms = [], [], []
@@ -345,7 +352,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool) -> RunResult:
     frames = images.prefetch(idx, depth=images.has_depth, dynamic_mask=images.has_dynamic_mask)
     mask_stream = masks.ahead(frames, idx, detector.detect)   # mask + detection one frame ahead
     for j, k in enumerate(idx):
-        t = int(images.t_ns[k])
+        t = int(t_frames[j])
         mask, scores, cells, a_ms, feat, det_ms = next(mask_stream)
         att_ms.append(a_ms)
         if scores is not None:
@@ -386,21 +393,28 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool) -> RunResult:
 
         t0 = time.perf_counter()
         if vio is not None:
-            stop = int(np.searchsorted(samples.t_ns, t, side="right"))
+            # the IMU up to the first sample at or after t (the preintegration splits the interval that straddles
+            # t), and at the first frame over the still span the start state is found in
+            t_need = t if j > 0 else t + int(round(START_SEARCH_S * 1e9))
+            stop = min(int(np.searchsorted(samples.t_ns, t_need, side="left")) + 1, len(samples.t_ns))
             if stop > imu_cursor:
                 vio.add_imu(samples.t_ns[imu_cursor:stop], samples.gyro_rad_s[imu_cursor:stop],
                             samples.accel_m_s2[imu_cursor:stop])
                 imu_cursor = stop
             if j == 0:
-                _initialize_vio(vio, seq, cfg, t)
+                tracker.first(feat)
+                start, init_used = start_state(seq, cfg, samples, t)
+                vio.initialize(start.t_ns, start.T_world_body, start.v_world, start.gyro_bias, start.accel_bias)
                 kf = (t, feat, j)
             else:
                 tf = time.perf_counter()
-                c, kf_parallax = keyframe_constraint(feat, t, (kp0, kp1, tv), j)
+                c, kf_parallax, reason = keyframe_constraint(feat, t, (kp0, kp1, tv), j)
+                obs, track_ids = tracker.update(feat, m if tv is not None else None,
+                                                tv.inlier_mask if tv is not None else None)
                 front_ms[-1] += (time.perf_counter() - tf) * 1e3   # keyframe matching is frontend work
                 t0 += time.perf_counter() - tf
                 stationary = j - kf[2] >= cfg.zupt_min_frames and kf_parallax < cfg.zupt_parallax_px
-                vio.add_frame(t, c, stationary=stationary)
+                vio.add_frame(t, c, stationary=stationary, tracks=obs, no_view_reason=reason)
                 if kf_parallax > cfg.keyframe_parallax_px or j - kf[2] >= cfg.keyframe_max_frames:
                     kf = (t, feat, j)
         elif j > 0:
@@ -417,7 +431,17 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool) -> RunResult:
         t_est, T_est = est.t_ns, est.T_world_body
         failures = int(vio.tracking_failures)
         alignment = "se3"
+        fm = np.asarray(vio.frame_ms)
+        estimator = {
+            "visual_factors": int(vio.visual_frames),
+            "frames_without_visual_factor": {r: int(vio.no_visual.get(r, 0)) for r in NO_VISUAL_REASONS},
+            "smoother_resets": int(vio.resets), "zero_velocity_updates": int(vio.zupts),
+            "backend_ms_p99": float(np.percentile(fm, 99)) if len(fm) else None,
+            "landmarks": int(vio.landmarks_created), "landmark_factors": int(vio.landmark_factors),
+        }
     else:
+        init_used = "groundtruth" if cfg.scale == "groundtruth" and has_gt else "none"
+        estimator = {}
         steps = None
         if cfg.scale == "groundtruth":
             missing = [int(t) for t in t_frames if int(t) not in gt_T_cam]
@@ -452,6 +476,8 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool) -> RunResult:
         "total_s": time.perf_counter() - t_start,
         "tracking_failures": failures,
         "two_view_results": int(len(inl)),
+        "init": init_used,
+        **estimator,
     }
     return RunResult(record=rec, t_ns=np.asarray(t_est, np.int64), T_world_body=np.asarray(T_est),
                      gt_t_ns=gt_t, gt_T_world_body=gt_T, alignment=alignment,
@@ -459,14 +485,70 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool) -> RunResult:
                      keep_cells=np.stack(cells_all) if cells_all else None, per_pair=per_pair)
 
 
-def _initialize_vio(vio, seq: Sequence, cfg: RunConfig, t_ns: int) -> None:
-    gt = seq.groundtruth
-    if cfg.init == "groundtruth" and gt is not None:
+class _Tracks:
+    """Feature tracks across consecutive frames: RANSAC-inlier matches carry a track id forward."""
+
+    def __init__(self, undistort):
+        self.undistort = undistort
+        self.ids = np.zeros(0, np.int64)   # track id of each keypoint of the previous frame (-1: none)
+        self.prev = None
+        self.next_id = 0
+
+    def first(self, feat) -> None:
+        self.ids = np.full(len(feat), -1, np.int64)
+        self.prev = feat
+
+    def update(self, feat, matches, inlier_mask):
+        """Tracks into ``feat`` from the previous frame via ``matches`` (K,2) and their ``inlier_mask`` (K,) (None:
+        every track ends); returns (TrackObservations or None, ids of ``feat``'s keypoints)."""
+        from backend.vio import TrackObservations
+        ids = np.full(len(feat), -1, np.int64)
+        obs = None
+        if matches is not None and len(matches):
+            m = matches[np.asarray(inlier_mask, bool)]
+            a, b = m[:, 0], m[:, 1]
+            new = self.ids[a] < 0
+            self.ids[a[new]] = self.next_id + np.arange(int(new.sum()))
+            self.next_id += int(new.sum())
+            ids[b] = self.ids[a]
+            obs = TrackObservations(track_id=ids[b], xy_norm=self.undistort(feat.keypoints_px[b]),
+                                    prev_track_id=self.ids[a[new]],
+                                    prev_xy_norm=self.undistort(self.prev.keypoints_px[a[new]]))
+        self.ids, self.prev = ids, feat
+        return obs, ids
+
+
+START_SEARCH_S = 10.0   # init auto: how far into the sequence the still start is looked for (IMU only)
+
+
+def frame_times_imu(t_cam_ns: np.ndarray, cfg: RunConfig) -> np.ndarray:
+    """Frame times on the IMU clock (``t_cam + cam_imu_offset_ns``): the times of the estimate's states."""
+    return np.asarray(t_cam_ns, dtype=np.int64) + int(cfg.cam_imu_offset_ns)
+
+
+def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
+    """(first state at ``t0_ns``, the init actually used) as ``cfg.init`` says.
+
+    ``auto``: the robot's own sensors: the IMU must show a still start from ``t0_ns`` of at least ``vio.still_s``
+    (:func:`backend.imu_only.still_duration_s`); gravity and the gyroscope bias come from the whole still span
+    (up to ``START_SEARCH_S``). ``still``: the first ``vio.still_s`` seconds are taken as still, whatever the IMU
+    says. ``groundtruth``: the true state (an evaluation aid; needs ground truth)."""
+    from backend.imu_only import still_duration_s, still_start
+    if cfg.init == "groundtruth":
+        if seq.groundtruth is None:
+            raise InputError("--init groundtruth needs state_groundtruth_estimate0 (or the data set's ground truth)",
+                             seq.path)
         from ldyno.proxies import groundtruth_states
-        st = groundtruth_states(gt, np.array([t_ns], np.int64), seq.path)
-        vio.initialize(t_ns, st.T_world_body[0], st.velocity[0], st.gyro_bias[0], st.accel_bias[0])
-    else:
-        vio.initialize_still(t_ns)
+        return groundtruth_states(seq.groundtruth, np.array([t0_ns], np.int64), seq.path).state(0), "groundtruth"
+    if cfg.init == "still":
+        return still_start(samples, int(t0_ns), cfg.vio.still_s, estimate_gyro_bias=True), "still"
+    still_s = still_duration_s(samples, int(t0_ns), window_s=cfg.vio.still_s, max_s=START_SEARCH_S)
+    if still_s < cfg.vio.still_s:
+        raise InputError(f"no still start in the IMU from the first frame used ({t0_ns}): the body moves within "
+                         f"{cfg.vio.still_s:g} s, and a moving start is not supported yet; start at a still frame "
+                         f"(--first-frame), or pass --init groundtruth to start from the true state "
+                         f"(an evaluation aid)", seq.path)
+    return still_start(samples, int(t0_ns), still_s, estimate_gyro_bias=True), "still"
 
 
 def _run_imu_only(seq: Sequence, cfg: RunConfig, t_start: float) -> RunResult:
@@ -475,7 +557,7 @@ def _run_imu_only(seq: Sequence, cfg: RunConfig, t_start: float) -> RunResult:
     from ldyno.proxies import groundtruth_states, imu_noise_of, imu_samples_of
     samples = imu_samples_of(seq)
     if seq.images is not None:
-        t_frames = seq.images.t_ns[cfg.first_frame:]
+        t_frames = frame_times_imu(seq.images.t_ns, cfg)[cfg.first_frame:]
     else:
         t_frames = seq.require_groundtruth().t_ns[cfg.first_frame:]
     if cfg.max_frames is not None:
@@ -484,10 +566,7 @@ def _run_imu_only(seq: Sequence, cfg: RunConfig, t_start: float) -> RunResult:
         raise InputError("needs at least 2 frames", seq.path)
     if samples.t_ns[0] > t_frames[0] or samples.t_ns[-1] < t_frames[-1]:
         raise InputError("IMU does not cover the frames used", seq.path)
-    if cfg.init == "groundtruth" and seq.groundtruth is not None:
-        start = groundtruth_states(seq.groundtruth, t_frames[:1], seq.path).state(0)
-    else:
-        start = still_start(samples, int(t_frames[0]), cfg.vio.still_s)
+    start, init_used = start_state(seq, cfg, samples, int(t_frames[0]))
     t0 = time.perf_counter()
     est = imu_only_trajectory(samples, imu_noise_of(seq), start, t_frames, T_body_imu=seq.imu.T_body_imu)
     back_ms = (time.perf_counter() - t0) * 1e3 / len(t_frames)
@@ -499,7 +578,7 @@ def _run_imu_only(seq: Sequence, cfg: RunConfig, t_start: float) -> RunResult:
            "outliers_mean": None, "outliers_std": None, "true_outlier_ratio": None, "dynamic_keypoint_ratio": None,
            "rot_err_median_deg": None, "reproj_error_px": None, "search_space_ratio": None,
            "frontend_ms_per_frame": None, "attention_ms_per_frame": None, "backend_ms_per_frame": back_ms,
-           "total_s": time.perf_counter() - t_start, "tracking_failures": 0}
+           "total_s": time.perf_counter() - t_start, "tracking_failures": 0, "init": init_used}
     return RunResult(record=rec, t_ns=est.t_ns, T_world_body=est.T_world_body, gt_t_ns=gt_t,
                      gt_T_world_body=gt_T, alignment="se3")
 

@@ -32,8 +32,11 @@ def add_run_arguments(p: argparse.ArgumentParser, *, single: bool = True) -> Non
     p.add_argument("--max-keypoints", type=int, default=None, help="keypoints over the full image (default 1000)")
     p.add_argument("--scale", choices=["groundtruth", "none"], default=None,
                    help="vo backend: translation scale from ground truth (default) or none (Sim(3) alignment)")
-    p.add_argument("--init", choices=["groundtruth", "still"], default=None,
-                   help="first state from ground truth (default, when present) or from the still start")
+    p.add_argument("--init", choices=["auto", "still", "groundtruth"], default=None,
+                   help="first state: auto (default: a still start found in the IMU), still (the first second is "
+                        "still) or groundtruth (evaluation aid: the true first state)")
+    p.add_argument("--cam-imu-offset-ns", type=int, default=None,
+                   help="camera-IMU time offset: a frame stamped t was taken at IMU time t + offset (default 0)")
     p.add_argument("--checkpoint", default=None, help="learned-mask checkpoint (default: the shipped one)")
     p.add_argument("--superpoint-weights", default=None, help="superpoint_v1.pth for --detector superpoint")
     p.add_argument("--first-frame", type=int, default=None, help="index of the first frame used")
@@ -48,7 +51,7 @@ def run_config_from_args(args: argparse.Namespace) -> RunConfig:
     if args.config:
         cfg = merge(cfg, load_yaml(args.config), source=args.config)
     flags: dict[str, Any] = {}
-    for key in ("dataset", "path", "sequence", "detector", "mask", "backend", "keep_ratio", "scale", "init",
+    for key in ("dataset", "path", "sequence", "detector", "mask", "backend", "keep_ratio", "scale", "init", "cam_imu_offset_ns",
                 "checkpoint", "first_frame", "max_frames", "threads", "seed"):
         v = getattr(args, key, None)
         if v is not None:
