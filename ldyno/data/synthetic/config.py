@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from ldyno.errors import InputError
 
 SCENES = ("room",)
+CAMERAS = ("radtan", "equidistant")
 FORMATS = ("euroc", "kitti")
 MAX_DISTRACTORS = 4
 _NOISE_RE = re.compile(r"^(\d+(\.\d*)?|\.\d+)x$")
@@ -34,16 +35,21 @@ class SynthConfig:
     height: int = 480                # image height in pixels (intrinsics scale with height/480)
     cam_rate_hz: float = 20.0        # camera frame rate; must divide the IMU rate
     imu_rate_hz: float = 200.0       # IMU and ground-truth rate
-    distort: bool = True             # apply EuRoC cam0 radial-tangential distortion to the stored images
+    distort: bool = True             # apply the camera's lens distortion to the stored images (False: pinhole)
     image_noise_std: float = 1.0     # std of seeded Gaussian pixel noise, in grey levels (0 = none)
     gyro_bias0_std: float = 1.0e-3   # std of the initial gyro bias (rad/s) at noise scale 1 ("euroc")
     accel_bias0_std: float = 1.0e-2  # std of the initial accelerometer bias (m/s²) at noise scale 1
     start_t_ns: int = 1_600_000_000_000_000_000  # timestamp of the first sample (ns, EuRoC-like epoch)
+    camera: str = "radtan"           # lens: "radtan" (EuRoC cam0) | "equidistant" (TUM-VI-like Kannala–Brandt fisheye)
 
     def __post_init__(self) -> None:
         src = "synth config"
         if self.scene not in SCENES:
             raise InputError(f"unknown scene '{self.scene}' (one of {', '.join(SCENES)})", src)
+        if self.camera not in CAMERAS:
+            raise InputError(f"unknown camera '{self.camera}' (one of {', '.join(CAMERAS)})", src)
+        if self.camera == "equidistant" and self.format == "kitti":
+            raise InputError("camera equidistant cannot be written as KITTI (its images are rectified pinhole)", src)
         if self.format not in FORMATS:
             raise InputError(f"unknown format '{self.format}' (one of {', '.join(FORMATS)})", src)
         if not (self.duration_s > 0):
@@ -101,6 +107,9 @@ def add_synth_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--format", default=d.format, choices=FORMATS, help="output layout (default %(default)s)")
     p.add_argument("--width", type=int, default=d.width, help="image width in px (default %(default)s)")
     p.add_argument("--height", type=int, default=d.height, help="image height in px (default %(default)s)")
+    p.add_argument("--camera", default=d.camera, choices=CAMERAS,
+                   help="lens: radtan = EuRoC cam0 (fx 458 at 752 px); equidistant = Kannala-Brandt fisheye "
+                        "(TUM-VI cam0 k1..k4, fx 350 at 752 px, 123 deg across) (default %(default)s)")
     p.add_argument("--no-distortion", action="store_true", help="store undistorted (pinhole) images")
     p.add_argument("--image-noise", type=float, default=d.image_noise_std,
                    help="pixel noise std in grey levels (default %(default)s)")
@@ -111,4 +120,5 @@ def synth_config_from_args(args: argparse.Namespace) -> SynthConfig:
     return dataclasses.replace(
         default_synth_config(), scene=args.scene, seed=args.seed, duration_s=args.duration_s,
         still_s=args.still_s, distractors=args.distractors, imu_noise=args.imu_noise, format=args.format,
-        width=args.width, height=args.height, distort=not args.no_distortion, image_noise_std=args.image_noise)
+        width=args.width, height=args.height, distort=not args.no_distortion, image_noise_std=args.image_noise,
+        camera=args.camera)

@@ -30,6 +30,14 @@ G_WORLD = np.array([0.0, 0.0, -GRAVITY_M_S2])
 EUROC_CAM0_K = np.array([[458.654, 0.0, 367.215], [0.0, 457.296, 248.375], [0.0, 0.0, 1.0]])
 EUROC_CAM0_RADTAN = np.array([-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05])
 EUROC_CAM0_SIZE = (752, 480)
+# Fisheye (``--camera equidistant``) on the same 752×480 sensor: TUM-VI cam0's Kannala–Brandt k1..k4
+# (scale-free: theta_d = theta·(1 + k1·theta² + … + k4·theta⁸)) and its principal-point offset from
+# the image centre, scaled by fx/190.98. TUM-VI's own fx (191 px at 512 px, 191° diagonal) would
+# need ~90° rays, which a pinhole render buffer cannot hold; fx = 350 px gives 123° across the
+# rows' centre line and ~146° on the diagonal, with a buffer 3.5× the radtan one. 752×480 keeps
+# the aspect ratio of the shipped checkpoint's 192×120 input, so ``--mask learned`` applies.
+FISHEYE_K = np.array([[350.0, 0.0, 374.46], [0.0, 350.0, 242.07], [0.0, 0.0, 1.0]])
+FISHEYE_KB4 = np.array([0.003482389402, 0.000715034845, -0.002053236141, 0.000202936736])
 EUROC_T_BODY_CAM0 = np.array([
     [0.0148655429818, -0.999880929698, 0.00414029679422, -0.0216401454975],
     [0.999557249008, 0.0149672133247, 0.025715529948, -0.064676986768],
@@ -224,19 +232,22 @@ class Motion:
 
 
 def synth_camera(cfg: SynthConfig) -> CameraModel:
-    """EuRoC cam0 scaled to ``cfg.width × cfg.height`` (distortion coefficients are scale-free).
+    """The camera of ``cfg.camera`` scaled to ``cfg.width × cfg.height`` (distortion coefficients are
+    scale-free): EuRoC cam0 (``radtan``) or the TUM-VI-like fisheye (``equidistant``); ``distort=False``
+    keeps the intrinsics and drops the distortion (pinhole).
 
     Scaling keeps pixel centres consistent (``c' = (c + 0.5)·s - 0.5``), so a low-resolution render
     is the area-downsampled full-resolution one.
     """
+    base_K, base_dist = (EUROC_CAM0_K, EUROC_CAM0_RADTAN) if cfg.camera == "radtan" else (FISHEYE_K, FISHEYE_KB4)
     sx, sy = cfg.width / EUROC_CAM0_SIZE[0], cfg.height / EUROC_CAM0_SIZE[1]
-    K = EUROC_CAM0_K.copy()
+    K = base_K.copy()
     K[0, 0] *= sx
     K[1, 1] *= sy
     K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
     K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
     if cfg.distort:
-        model, dist = "radtan", EUROC_CAM0_RADTAN.copy()
+        model, dist = cfg.camera, base_dist.copy()
     else:
         model, dist = "none", np.zeros(4)
     return CameraModel(width=cfg.width, height=cfg.height, K=K, distortion_model=model, distortion=dist,
