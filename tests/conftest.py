@@ -109,3 +109,14 @@ def synth_short(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("synth") / "short"
     generate(SynthConfig(seed=11, duration_s=4.0, still_s=0.5, ramp_s=0.5), out, progress=False)
     return out
+
+
+@pytest.fixture(scope="session")
+def synth_fisheye_short(tmp_path_factory) -> Path:
+    """A 3 s fisheye (equidistant, TUM-VI-like k1..k4) sequence rendered through ``ldyno-vio synth --camera
+    equidistant`` (seed 11, 0.5 s still start): an ASL folder whose cam0/sensor.yaml is equidistant."""
+    from ldyno.cli import main
+    out = tmp_path_factory.mktemp("synth") / "fisheye"
+    assert main(["synth", "--out", str(out), "--camera", "equidistant", "--duration-s", "3", "--seed", "11",
+                 "--still-s", "0.5", "--quiet"]) == 0
+    return out

@@ -72,11 +72,16 @@ def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
             + I[y0 + 1, x0] * (1 - fx) * fy + I[y0 + 1, x0 + 1] * fx * fy)
 
 
-@pytest.fixture(scope="module")
-def rendered(tmp_path_factory):
+@pytest.fixture(scope="module", params=["radtan", "equidistant"])
+def rendered(request, tmp_path_factory):
+    """1 s rendered with the EuRoC cam0 lens (radtan) and with the fisheye (equidistant); the checks below
+    hold for both with the same tolerances."""
     out = tmp_path_factory.mktemp("synth") / "seq"
-    generate(SynthConfig(seed=0, duration_s=1.0, still_s=0.0, distractors=2), out, progress=False)
-    return open_sequence("synthetic", out)
+    generate(SynthConfig(seed=0, duration_s=1.0, still_s=0.0, distractors=2, camera=request.param), out,
+             progress=False)
+    seq = open_sequence("synthetic", out)
+    assert seq.camera.distortion_model == request.param
+    return seq
 
 
 def test_warp_with_depth_and_groundtruth_reproduces_next_frame(rendered):

@@ -164,3 +164,24 @@ def test_config_validation_and_cli_mapping():
     cfg = synth_config_from_args(args)
     assert (cfg.seed, cfg.duration_s, cfg.distractors, cfg.imu_noise, cfg.still_s, cfg.format, cfg.width,
             cfg.height, cfg.distort) == (9, 4.0, 3, "3x", 1.0, "kitti", 376, 240, False)
+    assert cfg.camera == "radtan"
+
+
+def test_fisheye_camera_config_and_scaling():
+    for bad in ("omni", "fisheye"):
+        with pytest.raises(InputError, match=f"unknown camera '{bad}'"):
+            SynthConfig(camera=bad)
+    with pytest.raises(InputError, match="KITTI"):
+        SynthConfig(camera="equidistant", format="kitti")
+    p = argparse.ArgumentParser()
+    add_synth_arguments(p)
+    p.add_argument("--seed", type=int, default=0)
+    cfg = synth_config_from_args(p.parse_args(["--camera", "equidistant", "--width", "376", "--height", "240"]))
+    cam = simulate_motion(dataclasses.replace(cfg, duration_s=0.1)).camera
+    assert cam.distortion_model == "equidistant" and (cam.width, cam.height) == (376, 240)
+    # half resolution: half the focal length, pixel centres kept (c' = (c + 0.5)/2 - 0.5), k1..k4 unchanged
+    np.testing.assert_allclose([cam.K[0, 0], cam.K[1, 1], cam.K[0, 2], cam.K[1, 2]],
+                               [175.0, 175.0, (374.46 + 0.5) / 2 - 0.5, (242.07 + 0.5) / 2 - 0.5], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(cam.distortion, [0.003482389402, 0.000715034845, -0.002053236141, 0.000202936736])
+    pin = simulate_motion(dataclasses.replace(cfg, duration_s=0.1, distort=False)).camera
+    assert pin.distortion_model == "none" and np.array_equal(pin.K, cam.K)

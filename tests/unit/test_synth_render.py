@@ -44,9 +44,12 @@ def _backproject(r: Renderer, frame, i: int):
 
 # Silhouette pixels (~0.5 %) are filled from the nearer surface's plane one pixel beyond its edge, and
 # with distortion depth/ids are resampled to the nearest pinhole pixel: hence 99 %, not all.
-@pytest.mark.parametrize("distort,tol_abs,tol_rel", [(False, 1e-3, 1e-4), (True, 0.01, 0.01)])
-def test_depth_and_ids_lie_on_the_scene_surfaces(distort, tol_abs, tol_rel):
-    r = Renderer(SynthConfig(seed=1, duration_s=20.0, width=188, height=120, distort=distort, distractors=4))
+@pytest.mark.parametrize("camera,distort,tol_abs,tol_rel", [("radtan", False, 1e-3, 1e-4), ("radtan", True, 0.01, 0.01),
+                                                            ("equidistant", True, 0.01, 0.01)])
+def test_depth_and_ids_lie_on_the_scene_surfaces(camera, distort, tol_abs, tol_rel):
+    r = Renderer(SynthConfig(seed=1, duration_s=20.0, width=188, height=120, distort=distort, distractors=4,
+                             camera=camera))
+    assert r.motion.camera.distortion_model == (camera if distort else "none")
     for i in (40, 250):
         f = r.render(i)
         assert np.all(f.depth_m > 0) and np.all(f.ids > 0)   # a closed room: every pixel sees a surface
