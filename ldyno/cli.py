@@ -22,6 +22,7 @@ log = logging.getLogger("ldyno")
 EPILOG_SYNTH = """examples:
   ldyno-vio synth --out /tmp/room --duration-s 30
   ldyno-vio synth --out /tmp/room_k --format kitti --seed 3 --distractors 3
+  ldyno-vio synth --out /tmp/room_fe --camera equidistant   # fisheye (TUM-VI-style sensor.yaml; reads as euroc)
 """
 EPILOG_INFO = """examples:
   ldyno-vio info --dataset euroc --path ../shared/data/euroc_V1_01_easy_micro

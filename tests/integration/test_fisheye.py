@@ -61,3 +61,12 @@ def test_learned_mask_and_truth_labels_on_fisheye_frames(fisheye_runs):
     assert rec["search_space_ratio"] == pytest.approx(0.51, abs=0.02)
     # depth + ground-truth poses label the matches through the fisheye projection: most are true inliers
     assert rec["true_outlier_ratio"] is not None and rec["true_outlier_ratio"] < 0.25, rec["true_outlier_ratio"]
+
+
+def test_fisheye_as_kitti_is_refused(tmp_path, capsys):
+    out = tmp_path / "k"
+    rc = main(["synth", "--out", str(out), "--camera", "equidistant", "--format", "kitti", "--duration-s", "1",
+               "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.startswith("error: ") and "KITTI" in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
