@@ -32,8 +32,8 @@ EUROC_CAM0_RADTAN = np.array([-0.28340811, 0.07395907, 0.00019359, 1.76187114e-0
 EUROC_CAM0_SIZE = (752, 480)
 # Fisheye (``--camera equidistant``) on the same 752×480 sensor: TUM-VI cam0's Kannala–Brandt k1..k4
 # (scale-free: theta_d = theta·(1 + k1·theta² + … + k4·theta⁸)) and its principal-point offset from
-# the image centre, scaled by fx/190.98. TUM-VI's own fx (191 px at 512 px, 191° diagonal) would
-# need ~90° rays, which a pinhole render buffer cannot hold; fx = 350 px gives 123° across the
+# the image centre, scaled by fx/190.98. TUM-VI's own fx (191 px at 512 px) images rays beyond 90°
+# in its corners, which a pinhole render buffer cannot hold; fx = 350 px gives 123° across the
 # rows' centre line and ~146° on the diagonal, with a buffer 3.5× the radtan one. 752×480 keeps
 # the aspect ratio of the shipped checkpoint's 192×120 input, so ``--mask learned`` applies.
 FISHEYE_K = np.array([[350.0, 0.0, 374.46], [0.0, 350.0, 242.07], [0.0, 0.0, 1.0]])
