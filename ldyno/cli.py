@@ -24,6 +24,7 @@ EPILOG_SYNTH = """examples:
   ldyno-vio synth --out /tmp/room_k --format kitti --seed 3 --distractors 3
   ldyno-vio synth --replay ../shared/data/euroc_V1_01_easy_micro --out /tmp/v101_replay   # real V1_01 flight + IMU
   ldyno-vio synth --replay ../shared/data/euroc_V1_01_easy_micro --seed 301 --cam-offset-ms 2.5 --out /tmp/v101_off
+  ldyno-vio synth --out /tmp/room_fe --camera equidistant   # fisheye (TUM-VI-style sensor.yaml; reads as euroc)
 """
 EPILOG_INFO = """examples:
   ldyno-vio info --dataset euroc --path ../shared/data/euroc_V1_01_easy_micro

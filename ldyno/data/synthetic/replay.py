@@ -332,7 +332,8 @@ def replay_config_from_args(args) -> ReplayConfig:
     d = SynthConfig()
     for flag, value, default in (("--format", args.format, d.format), ("--width", args.width, d.width),
                                  ("--height", args.height, d.height), ("--still-s", args.still_s, d.still_s),
-                                 ("--imu-noise", args.imu_noise, d.imu_noise)):
+                                 ("--imu-noise", args.imu_noise, d.imu_noise),
+                                 ("--camera", getattr(args, "camera", d.camera), d.camera)):
         if value != default:
             raise InputError(f"{flag} does not apply to --replay (the replay keeps the source's IMU, camera and timing)")
     if args.no_distortion:
