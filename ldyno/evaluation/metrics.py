@@ -105,22 +105,23 @@ def paired(traj_ref: TrajLike, traj_est: TrajLike, max_diff_s: float = 0.01,
     """(ref, est) reduced to corresponding poses, exact ``t_ns`` kept.
 
     Timestamps are associated as ``evo.core.sync.associate_trajectories`` does (nearest within
-    ``max_diff_s``, searched from the trajectory with fewer poses) when both are timed; otherwise poses
+    ``max_diff_s``, searched from the trajectory with fewer poses — the estimate on a tie — with evo's
+    ``matching_time_indices`` on :attr:`Trajectory.seconds`; repeated or unsorted timestamps are paired as
+    evo pairs them) when both are timed; otherwise poses
     are paired by index, which needs equal counts. InputError names the estimate when too few remain.
     """
     from evo.core import sync
-    from ldyno.evaluation.trajectories import ns_to_s
     ref, est = _as_trajectory(traj_ref), _as_trajectory(traj_est)
     where = est.name or None
     if ref.timed and est.timed:
         est_shorter = len(est) <= len(ref)
         short, long_ = (est, ref) if est_shorter else (ref, est)
-        i_short, i_long = sync.matching_time_indices(ns_to_s(short.t_ns), ns_to_s(long_.t_ns), max_diff_s)
+        # evo's own matcher on the seconds evo would see (the file's float seconds when read from a file)
+        i_short, i_long = sync.matching_time_indices(short.seconds, long_.seconds, max_diff_s)
         if not i_short:
             raise InputError(f"no timestamps match the reference within {max_diff_s} s", where)
         i_est, i_ref = (i_short, i_long) if est_shorter else (i_long, i_short)
-        ref = Trajectory(ref.T_world_body[i_ref], ref.t_ns[i_ref], ref.name)
-        est = Trajectory(est.T_world_body[i_est], est.t_ns[i_est], est.name)
+        ref, est = ref.subset(i_ref), est.subset(i_est)
     elif len(ref) != len(est):
         raise InputError(f"{len(est)} poses vs {len(ref)} in the reference: untimed (KITTI) "
                          "poses pair by index and need equal counts", where)
@@ -164,7 +165,7 @@ def ape(traj_ref: TrajLike, traj_est: TrajLike, align: str = "se3", max_diff_s: 
     metric = metrics.APE(metrics.PoseRelation.translation_part)
     metric.process_data((ref, est))
     stats = metric.get_all_statistics()
-    aligned = Trajectory(np.stack(est.poses_se3), est_t.t_ns, est_t.name)
+    aligned = Trajectory(np.stack(est.poses_se3), est_t.t_ns, est_t.name, est_t.t_s)
     return ApeResult(alignment=align, errors_m=np.asarray(metric.error, dtype=np.float64),
                      ref=ref_t, est_aligned=aligned, T_align=T_align, scale=scale,
                      stats_={k: float(stats[k]) for k in STAT_KEYS})

@@ -6,6 +6,9 @@ Result-folder contract — one folder per run; the pipeline writes it, ``plot``/
 ``trajectory.tum``          required. The estimate: ``T_world_body`` of the body (IMU) frame, TUM format
                             (``t_s tx ty tz qx qy qz qw``, exact nanoseconds as ``<s>.<9 digits>``), written
                             with :func:`ldyno.evaluation.trajectories.write_tum`.
+``trajectory.csv``          the same estimate in EuRoC ground-truth CSV (``#timestamp [ns],p_RS_R_x [m],…,
+                            q_RS_z []``, the same digits), for tools that read EuRoC files (evo's
+                            ``read_euroc_csv_trajectory``); written by :func:`score_run`, read by no one here.
 ``groundtruth.tum``         the ground truth the run was scored against, same format, same frame (absent
                             when the sequence has none: then no APE figures for that run).
 ``metrics.json``            one record with every key of :data:`ldyno.evaluation.records.METRICS_KEYS`;
@@ -49,6 +52,7 @@ from ldyno.errors import InputError, LdynoError
 log = logging.getLogger(__name__)
 
 TRAJECTORY = "trajectory.tum"
+TRAJECTORY_CSV = "trajectory.csv"
 GROUNDTRUTH = "groundtruth.tum"
 METRICS = "metrics.json"
 CONFIG = "config.yaml"
@@ -188,13 +192,14 @@ def trajectory_metrics(ape_result=None, rpe_result=None) -> dict:
 def score_run(out_dir: str | Path, t_est_ns: np.ndarray, T_est: np.ndarray, t_gt_ns: np.ndarray | None = None,
               T_gt: np.ndarray | None = None, align: str = "se3", title: str = "", max_diff_s: float = 0.01,
               rpe_delta_frames: int = 1) -> dict:
-    """For the pipeline: write ``trajectory.tum`` into ``out_dir`` (an existing, e.g. temporary, folder)
-    and, with ground truth, ``groundtruth.tum`` and ``ate.png``; return :func:`trajectory_metrics`."""
+    """For the pipeline: write ``trajectory.tum`` and ``trajectory.csv`` into ``out_dir`` (an existing, e.g.
+    temporary, folder) and, with ground truth, ``groundtruth.tum`` and ``ate.png``; return :func:`trajectory_metrics`."""
     from ldyno.evaluation import plots
     from ldyno.evaluation.metrics import ate_from_arrays, rpe_from_arrays
-    from ldyno.evaluation.trajectories import write_tum
+    from ldyno.evaluation.trajectories import write_euroc_csv, write_tum
     out_dir = Path(out_dir)
     write_tum(out_dir / TRAJECTORY, t_est_ns, T_est)
+    write_euroc_csv(out_dir / TRAJECTORY_CSV, t_est_ns, T_est)
     if t_gt_ns is None or T_gt is None:
         return trajectory_metrics()
     write_tum(out_dir / GROUNDTRUTH, t_gt_ns, T_gt)

@@ -94,12 +94,11 @@ def test_detect_format(tmp_path: Path):
 @pytest.mark.parametrize("text, fmt, match", [
     ("0.0 1 2 3 0 0 0 1\n0.1 1 2 3 0 0 1\n", "tum", r"line 2: expected 8 fields.*found 7"),
     ("# c\n0.0 1 2 3 0 0 0 1\n0.1 1 2 x 0 0 0 1\n", "tum", r"line 3: 'x' is not a number"),
-    ("0.0 1 2 3 0 0 0 1\n0.0 1 2 3 0 0 0 1\n", "tum", r"not strictly increasing at pose row 2"),
     ("0.0 1 2 3 0 0 0 0\n", "tum", r"zero quaternion"),
     ("0.0 1 2 nan 0 0 0 1\n", "tum", r"non-finite"),
     ("# only a comment\n", "tum", r"no pose rows"),
     ("1 0 0 0 0 1 0 0 0 0 1\n", "kitti", r"line 1: expected 12 fields"),
-    ("#t\n1.5,1,2,3,1,0,0,0\n", "euroc", r"line 2: timestamp '1.5' is not integer nanoseconds"),
+    ("#t\n1,1,2,3,1,0,0,0\n2x,1,2,3,1,0,0,0\n", "euroc", r"line 3: timestamp '2x' is not a number"),
 ])
 def test_malformed_rows_name_file_and_line(tmp_path: Path, text: str, fmt: str, match: str):
     path = tmp_path / ("bad.csv" if fmt == "euroc" else "bad.txt")
