@@ -117,3 +117,45 @@ def test_missing_and_header(tmp_path: Path):
     path.write_text("timestamp tx ty tz qx qy qz qw\n1.25 1 2 3 0 0 0 1\n")
     traj = read_tum(path)
     assert traj.t_ns.tolist() == [1_250_000_000] and traj.positions_xyz.tolist() == [[1, 2, 3]]
+
+
+@pytest.mark.parametrize("header", [
+    "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z []",
+    "#timestamp [ns],p_RS_R_x [m],p_RS_R_y [m],p_RS_R_z [m],q_RS_w [],q_RS_x [],q_RS_y [],q_RS_z []",
+    "timestamp,p_RS_R_x,p_RS_R_y,p_RS_R_z,q_RS_w,q_RS_x,q_RS_y,q_RS_z",     # no '#': evo cannot, we can
+])
+def test_euroc_csv_header_styles(tmp_path: Path, header: str):
+    path = tmp_path / "t.csv"
+    path.write_text(f"{header}\n1403636579763555584, 1.5, 2, 3, 0, 0, 0, 1\n1403636579813555456,1,2,3,1,0,0,0\n")
+    traj = read_trajectory(path)
+    assert traj.t_ns.tolist() == [1403636579763555584, 1403636579813555456]
+    np.testing.assert_allclose(traj.T_world_body[0, :3, :3], np.diag([-1.0, -1.0, 1.0]), atol=1e-15)  # qz = 1
+    assert traj.positions_xyz[0].tolist() == [1.5, 2, 3]
+    if header.startswith("#"):
+        from evo.tools import file_interface
+        evo = file_interface.read_euroc_csv_trajectory(str(path))
+        np.testing.assert_array_equal(traj.seconds, evo.timestamps)        # evo's own float seconds
+        np.testing.assert_allclose(traj.T_world_body, np.stack(evo.poses_se3), atol=1e-15)
+
+
+def test_repeated_decreasing_and_fractional_stamps_warn_once_each(tmp_path: Path, caplog):
+    path = tmp_path / "t.tum"
+    path.write_text("# c\n1.0 0 0 0 0 0 0 1\n1.0 1 0 0 0 0 0 1\n2.0 2 0 0 0 0 0 1\n1.5 3 0 0 0 0 0 1\n"
+                    "1.5 4 0 0 0 0 0 1\n1.5 5 0 0 0 0 0 1\n")
+    with caplog.at_level("WARNING"):
+        traj = read_tum(path)
+    assert traj.t_ns.tolist() == [1_000_000_000, 1_000_000_000, 2_000_000_000] + [1_500_000_000] * 3  # file order
+    msgs = [r.getMessage() for r in caplog.records]
+    assert len(msgs) == 2
+    assert msgs[0].startswith(f"{path}: line 3 (pose row 2) repeats the timestamp of the row before (3 such rows)")
+    assert msgs[1].startswith(f"{path}: line 5 (pose row 4) has a timestamp earlier than the row before;")
+    caplog.clear()
+    csv = tmp_path / "f.csv"
+    csv.write_text("#t\n1000.4,0,0,0,1,0,0,0\n2000.6,0,0,0,1,0,0,0\n")
+    with caplog.at_level("WARNING"):
+        traj = read_trajectory(csv)
+    assert traj.t_ns.tolist() == [1000, 2001]
+    np.testing.assert_array_equal(traj.seconds, [1000.4 / 1e9, 2000.6 / 1e9])       # what evo reads
+    assert [r.getMessage() for r in caplog.records] == [
+        f"{csv}: line 2: timestamp '1000.4' is not whole nanoseconds; read as nanoseconds (as evo does), "
+        "rounded to the nearest ns"]
