@@ -331,17 +331,46 @@ def _error_types() -> tuple[type[BaseException], ...]:
     return tuple(types)
 
 
+def _close_progress_bars() -> bool:
+    """Close every tqdm bar still open (an error left its loop early); True if there was one. On a terminal a
+    closed ``leave=False`` bar erases its line. tqdm keeps its open bars in ``tqdm._instances``."""
+    from tqdm import tqdm
+    bars = list(getattr(tqdm, "_instances", ()))
+    for bar in bars:
+        bar.close()
+    return bool(bars)
+
+
+def _error(message: str) -> None:
+    """The one ``error:`` line, on a line of its own: open bars closed first, and where stderr is not a
+    terminal (a log file, a pipe), where the erased bar still sits before it, after a newline."""
+    if _close_progress_bars() and not sys.stderr.isatty():
+        sys.stderr.write("\n")
+    print(f"error: {message}", file=sys.stderr)
+
+
+def _logging_above_bars():
+    """While a command runs, log lines that go to the console go through ``tqdm.write`` (written above an
+    open bar, not glued to it); a no-op when nothing logs to the console (e.g. an embedding app's handlers)."""
+    import contextlib
+    from tqdm.contrib.logging import logging_redirect_tqdm
+    console = any(isinstance(h, logging.StreamHandler) and h.stream in (sys.stdout, sys.stderr)
+                  for h in logging.getLogger().handlers)
+    return logging_redirect_tqdm() if console else contextlib.nullcontext()
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     _setup_logging(getattr(args, "verbose", False))
     try:
-        return HANDLERS[args.command](args)
+        with _logging_above_bars():
+            return HANDLERS[args.command](args)
     except _error_types() as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        _error(str(exc))
         return 2
     except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
+        _error("interrupted")
         return 130
     except BrokenPipeError:   # stdout closed early (e.g. piped into head): not a failure of ours
         sys.stderr.close()
@@ -350,7 +379,7 @@ def main(argv: list[str] | None = None) -> int:
         fd, log_path = tempfile.mkstemp(prefix="ldyno-crash-", suffix=".log")
         with os.fdopen(fd, "w") as fh:
             fh.write(traceback.format_exc())
-        print(f"error: unexpected failure ({sys.exc_info()[1]!r}); traceback in {log_path}", file=sys.stderr)
+        _error(f"unexpected failure ({sys.exc_info()[1]!r}); traceback in {log_path}")
         return 1
 
 

@@ -19,3 +19,8 @@ class InputError(LdynoError):
         self.path = None if path is None else str(path)
         self.message = message
         super().__init__(f"{self.path}: {message}" if self.path else message)
+
+
+class ImageDecodeError(InputError):
+    """An image file that exists but does not decode (empty, truncated, not an image). ``run`` skips such a
+    frame with a warning (unless ``--strict``); everywhere else it is an ordinary :class:`InputError`."""

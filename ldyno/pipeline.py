@@ -64,6 +64,8 @@ class RunConfig:
     first_frame: int = 0                   # index of the first cam0 frame used
     max_frames: Optional[int] = None       # use at most this many frames (None = all)
     seed: int = 0                          # seeds the random mask (and nothing else is random)
+    strict: bool = False                   # a cam0 image that fails to decode is an error (default: that frame is
+                                           #   skipped with a warning and counted in frames_skipped)
     threads: Optional[int] = 1             # torch threads for attention, set once for the run (None = torch's
                                            #   default: all cores; 1 leaves a core to image decode and OpenCV —
                                            #   attention measured 6 ms on 1 thread vs 56 ms CPU on 2 with a busy machine)
@@ -193,7 +195,8 @@ class _MaskMaker:
         """(mask, scores, cells, attention ms, features, detect ms) of frames ``idx`` in order, each computed
         in one background thread while the caller still works on the previous frame: attention and
         ``detect(img, mask)`` overlap matching, geometry and the smoother on the other core (same inputs in
-        the same order, so the same results). ``frames``: a FramePrefetcher."""
+        the same order, so the same results). ``frames``: a FramePrefetcher; a frame it could not decode
+        (skip mode) yields None, and the next frame's "previous image" is the last decoded one."""
         from concurrent.futures import ThreadPoolExecutor
         n = self.cfg.threads if self.scorer is not None else None
         init = None if n is None else (lambda: _torch_threads(n).__enter__())   # this thread's torch threads
@@ -210,14 +213,15 @@ class _MaskMaker:
             return frames.load_dynamic_mask(k) if oracle else None
 
         with ThreadPoolExecutor(max_workers=1, thread_name_prefix="ldyno-mask", initializer=init) as pool:
-            img = frames.load(int(idx[0]))
-            fut = pool.submit(job, int(idx[0]), None, img, dyn(int(idx[0])))
+            def submit(k: int, prev_img):
+                cur = frames.load(k)
+                return (None, prev_img) if cur is None else (pool.submit(job, k, prev_img, cur, dyn(k)), cur)
+
+            fut, img = submit(int(idx[0]), None)
             for j in range(len(idx)):
-                res = fut.result()
+                res = None if fut is None else fut.result()
                 if j + 1 < len(idx):
-                    nxt = frames.load(int(idx[j + 1]))
-                    fut = pool.submit(job, int(idx[j + 1]), img, nxt, dyn(int(idx[j + 1])))
-                    img = nxt
+                    fut, img = submit(int(idx[j + 1]), img)
                 yield res
 
 
@@ -342,11 +346,21 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool) -> RunResult:
     prev_t = None
     bar = _progress(len(idx), progress, f"run {cfg.detector}/{cfg.mask}/{cfg.backend}")
     # decode the next frames (and the depth / dynamic masks the figures below read) in a background thread
-    frames = images.prefetch(idx, depth=images.has_depth, dynamic_mask=images.has_dynamic_mask)
+    frames = images.prefetch(idx, depth=images.has_depth, dynamic_mask=images.has_dynamic_mask,
+                             skip_undecodable=not cfg.strict)
+    skipped: list[int] = []        # loop positions of frames that did not decode (skipped; the IMU bridges them)
+    prev_k = None
     mask_stream = masks.ahead(frames, idx, detector.detect)   # mask + detection one frame ahead
     for j, k in enumerate(idx):
         t = int(images.t_ns[k])
-        mask, scores, cells, a_ms, feat, det_ms = next(mask_stream)
+        ahead = next(mask_stream)
+        if ahead is None:          # did not decode (not --strict): no pose for it, the IMU spans the gap
+            skipped.append(j)
+            log.warning("%s; frame %d (t=%d ns) skipped: no pose there, the IMU is integrated across the gap "
+                        "(--strict makes this an error)", frames.skipped[int(k)], int(k), t)
+            bar.update(1)
+            continue
+        mask, scores, cells, a_ms, feat, det_ms = ahead
         att_ms.append(a_ms)
         if scores is not None:
             scores_all.append(scores)
@@ -368,7 +382,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool) -> RunResult:
                 if T_gt is not None:
                     pair["rot_err_deg"] = geometry.rotation_angle_deg(tv.R_cam0_cam1.T @ T_gt[:3, :3])
             if len(m) and images.has_depth and T_gt is not None:
-                lab = labels.true_inlier_labels(kp0, kp1, frames.load_depth_m(int(idx[j - 1])), T_gt, cam.K,
+                lab = labels.true_inlier_labels(kp0, kp1, frames.load_depth_m(prev_k), T_gt, cam.K,
                                                 cam.distortion, cam.distortion_model,
                                                 threshold_px=cfg.label_threshold_px)
                 ratio = labels.true_outlier_ratio(lab)
@@ -391,7 +405,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool) -> RunResult:
                 vio.add_imu(samples.t_ns[imu_cursor:stop], samples.gyro_rad_s[imu_cursor:stop],
                             samples.accel_m_s2[imu_cursor:stop])
                 imu_cursor = stop
-            if j == 0:
+            if kf is None:         # the first decoded frame
                 _initialize_vio(vio, seq, cfg, t)
                 kf = (t, feat, j)
             else:
@@ -403,14 +417,19 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool) -> RunResult:
                 vio.add_frame(t, c, stationary=stationary)
                 if kf_parallax > cfg.keyframe_parallax_px or j - kf[2] >= cfg.keyframe_max_frames:
                     kf = (t, feat, j)
-        elif j > 0:
+        elif prev_feat is not None:
             vo_results.append(tv)
         back_ms.append((time.perf_counter() - t0) * 1e3)
-        prev_feat, prev_t = feat, t
+        prev_feat, prev_t, prev_k = feat, t, int(k)
         bar.update(1)
     bar.close()
     mask_stream.close()
     frames.close()
+    if len(idx) - len(skipped) < 2:
+        first = frames.skipped[int(idx[skipped[0]])]
+        raise InputError(f"only {len(idx) - len(skipped)} of {len(idx)} frames decode (need 2); "
+                         f"first that does not: {first}", seq.path)
+    t_frames = np.delete(t_frames, skipped)        # the frames that have a pose
 
     if vio is not None:
         est = vio.estimate()
@@ -452,6 +471,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool) -> RunResult:
         "total_s": time.perf_counter() - t_start,
         "tracking_failures": failures,
         "two_view_results": int(len(inl)),
+        "frames_skipped": len(skipped),
     }
     return RunResult(record=rec, t_ns=np.asarray(t_est, np.int64), T_world_body=np.asarray(T_est),
                      gt_t_ns=gt_t, gt_T_world_body=gt_T, alignment=alignment,
@@ -499,7 +519,8 @@ def _run_imu_only(seq: Sequence, cfg: RunConfig, t_start: float) -> RunResult:
            "outliers_mean": None, "outliers_std": None, "true_outlier_ratio": None, "dynamic_keypoint_ratio": None,
            "rot_err_median_deg": None, "reproj_error_px": None, "search_space_ratio": None,
            "frontend_ms_per_frame": None, "attention_ms_per_frame": None, "backend_ms_per_frame": back_ms,
-           "total_s": time.perf_counter() - t_start, "tracking_failures": 0}
+           "total_s": time.perf_counter() - t_start, "tracking_failures": 0,
+           "frames_skipped": None}
     return RunResult(record=rec, t_ns=est.t_ns, T_world_body=est.T_world_body, gt_t_ns=gt_t,
                      gt_T_world_body=gt_T, alignment="se3")
 

@@ -14,7 +14,7 @@ from typing import Callable, Optional
 import cv2
 import numpy as np
 
-from ldyno.errors import InputError
+from ldyno.errors import ImageDecodeError, InputError
 
 _DECODE_LOCK = threading.Lock()
 
@@ -168,9 +168,11 @@ class ImageStream:
     def has_dynamic_mask(self) -> bool:
         return self.dynamic_mask_paths is not None and all(p is not None for p in self.dynamic_mask_paths)
 
-    def prefetch(self, indices, *, depth: bool = False, dynamic_mask: bool = False, ahead: int = 2) -> "FramePrefetcher":
+    def prefetch(self, indices, *, depth: bool = False, dynamic_mask: bool = False, ahead: int = 2,
+                 skip_undecodable: bool = False) -> "FramePrefetcher":
         """A :class:`FramePrefetcher` that decodes ``indices`` (in that order) ``ahead`` frames early."""
-        return FramePrefetcher(self, indices, depth=depth, dynamic_mask=dynamic_mask, ahead=ahead)
+        return FramePrefetcher(self, indices, depth=depth, dynamic_mask=dynamic_mask, ahead=ahead,
+                               skip_undecodable=skip_undecodable)
 
 
 class FramePrefetcher:
@@ -179,14 +181,20 @@ class FramePrefetcher:
     caller's work on the other core (OpenCV releases the GIL while it decodes). The load methods return
     exactly what :class:`ImageStream`'s do, raise the same errors, and decode on the spot any frame that was
     not planned; the last three frames asked for stay available. Use as a context manager or call
-    :meth:`close`. Memory: at most ``ahead`` + 3 decoded frames."""
+    :meth:`close`. Memory: at most ``ahead`` + 3 decoded frames.
+
+    ``skip_undecodable``: a cam0 image that does not decode (:class:`ImageDecodeError`) is reported instead
+    of raised: :meth:`load` returns None for that frame (its depth / dynamic mask too) and :attr:`skipped`
+    maps its index to the error. Any other failure (missing file, wrong size or dtype) still raises."""
 
     KEEP = 3
 
     def __init__(self, images: ImageStream, indices, *, depth: bool = False, dynamic_mask: bool = False,
-                 ahead: int = 2):
+                 ahead: int = 2, skip_undecodable: bool = False):
         from concurrent.futures import ThreadPoolExecutor
         self.images = images
+        self.skip_undecodable = skip_undecodable
+        self.skipped: dict[int, ImageDecodeError] = {}   # frame index → why it did not decode (skip mode)
         self.order = [int(i) for i in indices]
         self.pos = {i: n for n, i in enumerate(self.order)}
         self.depth, self.dynamic_mask, self.ahead = depth, dynamic_mask, max(0, int(ahead))
@@ -197,8 +205,14 @@ class FramePrefetcher:
 
     def _bundle(self, i: int):
         im = self.images
-        return (im.load(i), im.load_depth_m(i) if self.depth else None,
-                im.load_dynamic_mask(i) if self.dynamic_mask else None)
+        try:
+            img = im.load(i)
+        except ImageDecodeError as exc:
+            if not self.skip_undecodable:
+                raise
+            return None, None, None, exc
+        return (img, im.load_depth_m(i) if self.depth else None,
+                im.load_dynamic_mask(i) if self.dynamic_mask else None, None)
 
     def _schedule(self, start: int) -> None:
         if self._pool is None:
@@ -213,6 +227,8 @@ class FramePrefetcher:
             return self._done[i]
         fut = self._futures.pop(i, None)
         bundle = fut.result() if fut is not None else self._bundle(i)
+        if bundle[3] is not None:
+            self.skipped[i] = bundle[3]
         self._done[i] = bundle
         while len(self._done) > self.KEEP:
             self._done.pop(next(iter(self._done)))
@@ -220,14 +236,15 @@ class FramePrefetcher:
             self._schedule(self.pos[i] + 1)
         return bundle
 
-    def load(self, i: int) -> np.ndarray:
+    def load(self, i: int) -> np.ndarray | None:
+        """Frame ``i``; None only in skip mode, for a frame that does not decode (see :attr:`skipped`)."""
         return self._get(i)[0]
 
     def load_depth_m(self, i: int) -> np.ndarray | None:
-        return self._get(i)[1] if self.depth else self.images.load_depth_m(i)
+        return self._get(i)[1] if self.depth or int(i) in self.skipped else self.images.load_depth_m(i)
 
     def load_dynamic_mask(self, i: int) -> np.ndarray | None:
-        return self._get(i)[2] if self.dynamic_mask else self.images.load_dynamic_mask(i)
+        return self._get(i)[2] if self.dynamic_mask or int(i) in self.skipped else self.images.load_dynamic_mask(i)
 
     def close(self) -> None:
         if self._pool is not None:
@@ -270,7 +287,7 @@ def _read_image(path: Path, flag: int, dtype, width: int, height: int) -> np.nda
         raise InputError(f"cannot read image ({exc.strerror or exc})", path) from None
     img = _imdecode_quiet(buf, flag) if len(buf) else None
     if img is None:
-        raise InputError("image fails to decode (empty, truncated or not an image)", path)
+        raise ImageDecodeError("image fails to decode (empty, truncated or not an image)", path)
     if img.ndim == 3:
         code = cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY
         img = cv2.cvtColor(img, code)

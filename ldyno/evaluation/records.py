@@ -25,11 +25,17 @@ METRICS_KEYS: tuple[str, ...] = (
     "frontend_ms_per_frame", "attention_ms_per_frame", "backend_ms_per_frame", "total_s",
     "tracking_failures",
 )
+# Keys of what the estimator did (DESIGN.md, after the list above): every new record has them (None where
+# unknown), but a record written before they existed is still valid without them.
+ESTIMATOR_KEYS: tuple[str, ...] = (
+    "frames_skipped",   # frames in the run's range whose cam0 image did not decode and were skipped (None: imu)
+)
 
 
 def empty_record(**values: Any) -> dict:
-    """A record with every key set to None, then ``values`` (unknown keys are kept as extras)."""
-    rec = {k: None for k in METRICS_KEYS}
+    """A record with every key (:data:`METRICS_KEYS`, :data:`ESTIMATOR_KEYS`) set to None, then ``values``
+    (unknown keys are kept as extras)."""
+    rec = {k: None for k in METRICS_KEYS + ESTIMATOR_KEYS}
     rec.update(values)
     return rec
 

@@ -71,3 +71,14 @@ def test_markdown_table_rows_match_records():
     assert len(full) == 4 and full[0].count("|") == len(METRICS_KEYS) + 1
     assert markdown_table([{"a": 1e-7, "b": 2.5e7, "c": "x|y"}], ["a", "b", "c"]).splitlines()[2] == \
         "| 1e-07 | 2.5e+07 | x\\|y |"
+
+
+def test_estimator_keys_default_to_null_and_are_optional_in_old_records():
+    from ldyno.evaluation.records import ESTIMATOR_KEYS
+    assert "frames_skipped" in ESTIMATOR_KEYS and not set(ESTIMATOR_KEYS) & set(METRICS_KEYS)
+    rec = empty_record(frames=95)
+    assert rec["frames_skipped"] is None
+    if DESIGN.is_file():                                   # DESIGN.md lists it with what the estimator did
+        assert "`frames_skipped`" in DESIGN.read_text()
+    old = {k: v for k, v in rec.items() if k not in ESTIMATOR_KEYS}
+    assert validate_record(old) == old                     # a record written before the key existed
