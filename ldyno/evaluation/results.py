@@ -193,7 +193,8 @@ def score_run(out_dir: str | Path, t_est_ns: np.ndarray, T_est: np.ndarray, t_gt
               T_gt: np.ndarray | None = None, align: str = "se3", title: str = "", max_diff_s: float = 0.01,
               rpe_delta_frames: int = 1) -> dict:
     """For the pipeline: write ``trajectory.tum`` and ``trajectory.csv`` into ``out_dir`` (an existing, e.g.
-    temporary, folder) and, with ground truth, ``groundtruth.tum`` and ``ate.png``; return :func:`trajectory_metrics`."""
+    temporary, folder) and, with ground truth, ``groundtruth.tum`` and ``ate.png``; return
+    :func:`trajectory_metrics`."""
     from ldyno.evaluation import plots
     from ldyno.evaluation.metrics import ate_from_arrays, rpe_from_arrays
     from ldyno.evaluation.trajectories import write_euroc_csv, write_tum

@@ -3,7 +3,8 @@
 The project's form of a trajectory is :class:`Trajectory`: ``T_world_body`` (N,4,4) float64 and
 ``t_ns`` (N,) int64 — or ``t_ns = None`` for a KITTI pose file, which has no timestamps and is paired
 with its reference by index (evo's ``PosePath3D``). Seconds appear only at the evo boundary
-(:meth:`Trajectory.to_evo`) and in TUM files.
+(:meth:`Trajectory.to_evo`, pairing, and ``t_s``: the float seconds evo would read from the same file) and
+in TUM files.
 
 File formats (``#`` starts a comment line; fields may be separated by spaces, tabs or commas):
 
