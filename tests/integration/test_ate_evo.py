@@ -140,6 +140,13 @@ def _ours(gt: Path, est: Path, align: str, capsys) -> dict:
     return json.loads(out)
 
 
+def _show(request, capsys, text: str) -> None:
+    """The measured agreement, on the terminal with ``pytest -s`` (silent otherwise)."""
+    if request.config.getoption("capture") == "no":
+        with capsys.disabled():
+            print(text)
+
+
 def _assert_same(ours: dict, evo: dict) -> float:
     assert ours["n"] == evo["n"]
     worst = max(abs(ours[k] - evo[k]) for k in STATS)
@@ -149,25 +156,23 @@ def _assert_same(ours: dict, evo: dict) -> float:
 
 
 @pytest.mark.parametrize("kind", ["tum-float-s", "tum-repeated", "tum-unsorted-ref", "euroc-csv"])
-def test_ate_matches_evo_api_on_written_pairs(kind: str, tmp_path: Path, capsys):
+def test_ate_matches_evo_api_on_written_pairs(kind: str, tmp_path: Path, capsys, request):
     gt, est, r_ref, r_est = _write_pair(kind, tmp_path)
     for align in ALIGNS:
         evo = _evo_stats(gt, est, r_ref, r_est, align)
         ours = _ours(gt, est, align, capsys)
         assert ours["alignment"] == align
         worst = _assert_same(ours, evo)
-        with capsys.disabled():   # the measured agreement, shown with -s
-            print(f"{kind} {align}: n={evo['n']} rmse={evo['rmse']:.6f} max |ours - evo| = {worst:.1e}")
+        _show(request, capsys, f"{kind} {align}: n={evo['n']} rmse={evo['rmse']:.6f} max |ours - evo| = {worst:.1e}")
         assert 570 < evo["n"] < 585                  # the stamps in the reference's gap stay unpaired
 
 
-def test_ate_matches_evo_api_on_kitti(kitti00: Path, capsys):
+def test_ate_matches_evo_api_on_kitti(kitti00: Path, capsys, request):
     gt, est = kitti00 / "KITTI_00_gt.txt", kitti00 / "KITTI_00_ORB.txt"
     for align in ALIGNS:
         evo = _evo_stats(gt, est, "kitti", "kitti", align)
         worst = _assert_same(_ours(gt, est, align, capsys), evo)
-        with capsys.disabled():
-            print(f"kitti00 {align}: n={evo['n']} rmse={evo['rmse']:.6f} max |ours - evo| = {worst:.1e}")
+        _show(request, capsys, f"kitti00 {align}: n={evo['n']} rmse={evo['rmse']:.6f} max |ours - evo| = {worst:.1e}")
         assert evo["n"] == 4541
 
 
