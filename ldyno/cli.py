@@ -39,6 +39,7 @@ EPILOG_RUN = """examples:
   ldyno-vio run --out out/demo                       # embedded default: synthetic room, shipped checkpoint
   ldyno-vio run --dataset euroc --path MH_01_easy --detector orb --mask learned --out out/mh01
   ldyno-vio run --dataset euroc --path SEQ --mask none --backend vo --scale groundtruth --out out/vo
+  ldyno-vio run --dataset euroc --path SEQ --max-frames 200 --viz --out out/v  # then: rerun out/v/run.rrd
 """
 EPILOG_COMPARE = """examples:
   ldyno-vio compare --out out/compare                      # embedded synthetic room, shipped checkpoint
@@ -147,6 +148,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="ldyno-run", help="result folder (default ./ldyno-run)")
     p.add_argument("--force", action="store_true", help="replace a non-empty output folder")
     p.add_argument("--seed", type=int, default=None, help="random seed (random mask); same seed → same output")
+    p.add_argument("--viz", action="store_true", help="also write OUT/run.rrd for the rerun viewer (`rerun "
+                   "OUT/run.rrd`; needs pip install 'ldyno-vio[viz]')")
     _add_common(p, out=False, seed=False)
 
     p = sub.add_parser("compare", help="PoseNet relative poses vs IMU proxies vs ground truth (paper Table 1)",
@@ -239,11 +242,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from ldyno.run_args import run_config_from_args
     cfg = run_config_from_args(args)
     if cfg.dataset is None:
-        rec, rec_full = pipeline.run_default(cfg, args.out, force=args.force, progress=not args.quiet)
+        rec, rec_full = pipeline.run_default(cfg, args.out, force=args.force, progress=not args.quiet, viz=args.viz)
         print(pipeline.summary_table([rec, rec_full], [f"{cfg.mask} ({cfg.keep_ratio:g})", "full image"]))
         print(f"wrote {args.out} (full-image run in {Path(args.out) / 'full'})")
     else:
-        rec = pipeline.run(cfg, args.out, force=args.force, progress=not args.quiet)
+        rec = pipeline.run(cfg, args.out, force=args.force, progress=not args.quiet, viz=args.viz)
         print(pipeline.summary_table([rec], [f"{rec['detector'] or ''}/{rec['mask'] or ''}/{rec['backend']}"]))
         print(f"wrote {args.out}")
     return 0

@@ -102,6 +102,20 @@ class RunResult:
     scores: Optional[np.ndarray] = None     # (F,M,N) attention per frame (learned mask)
     keep_cells: Optional[np.ndarray] = None  # (F,M,N) kept cells (learned/random)
     per_pair: list[dict] = field(default_factory=list)  # per frame pair figures (for debugging / plots)
+    frames: Optional[list["FrameRecord"]] = None  # per frame, only with run_sequence(record_frames=True) (--viz)
+
+
+@dataclass(frozen=True)
+class FrameRecord:
+    """What the viewer (:mod:`ldyno.evaluation.viewer`) shows of one frame that the run computed."""
+
+    index: int                      # cam0 frame index in the sequence
+    t_ns: int                       # its timestamp
+    keypoints_px: np.ndarray        # (K,2) float32 keypoints the run kept (detected inside the mask)
+    inliers: Optional[int]          # two-view inliers of the pair previous frame → this one (None: none)
+    parallax_px: Optional[float]    # vio: parallax to the keyframe (None: first frame, vo, or unknown)
+    visual_factor: Optional[bool]   # vio: the smoother took a visual factor for this frame (None: first frame, vo)
+    backend_ms: float               # backend time of this frame
 
 
 # ------------------------------------------------------------------------------------- helpers
@@ -223,11 +237,12 @@ class _MaskMaker:
 
 # ---------------------------------------------------------------------------------------- core
 
-def run_sequence(seq: Sequence, cfg: RunConfig, progress: bool = True) -> RunResult:
-    """Estimate a trajectory for ``seq`` as ``cfg`` says; compute every per-frame figure (no files written)."""
+def run_sequence(seq: Sequence, cfg: RunConfig, progress: bool = True, record_frames: bool = False) -> RunResult:
+    """Estimate a trajectory for ``seq`` as ``cfg`` says; compute every per-frame figure (no files written).
+    ``record_frames``: also keep a :class:`FrameRecord` per frame in ``RunResult.frames`` (for the viewer)."""
     cfg = cfg.validate()
     with _torch_threads(cfg.threads if cfg.mask == "learned" else None):
-        return _run_sequence(seq, cfg, progress)
+        return _run_sequence(seq, cfg, progress, record_frames)
 
 
 class _torch_threads:
@@ -249,7 +264,7 @@ class _torch_threads:
             torch.set_num_threads(self.old)
 
 
-def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool) -> RunResult:
+def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: bool = False) -> RunResult:
     t_start = time.perf_counter()
     if cfg.backend == "imu":
         return _run_imu_only(seq, cfg, t_start)
@@ -340,6 +355,8 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool) -> RunResult:
     kept_ratios: list[float] = []
     prev_feat = None
     prev_t = None
+    frames_log: Optional[list[FrameRecord]] = [] if record_frames else None
+    fails_before = 0
     bar = _progress(len(idx), progress, f"run {cfg.detector}/{cfg.mask}/{cfg.backend}")
     # decode the next frames (and the depth / dynamic masks the figures below read) in a background thread
     frames = images.prefetch(idx, depth=images.has_depth, dynamic_mask=images.has_dynamic_mask)
@@ -385,6 +402,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool) -> RunResult:
             dyn_ratios.append(labels.dynamic_keypoint_ratio(feat.keypoints_px, frames.load_dynamic_mask(int(k))))
 
         t0 = time.perf_counter()
+        kf_parallax = None             # vio: this frame's parallax to the keyframe
         if vio is not None:
             stop = int(np.searchsorted(samples.t_ns, t, side="right"))
             if stop > imu_cursor:
@@ -406,6 +424,13 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool) -> RunResult:
         elif j > 0:
             vo_results.append(tv)
         back_ms.append((time.perf_counter() - t0) * 1e3)
+        if frames_log is not None:     # the smoother counts every frame added without a visual factor
+            fails = None if vio is None else int(vio.tracking_failures)
+            frames_log.append(FrameRecord(
+                index=int(k), t_ns=t, keypoints_px=feat.keypoints_px, inliers=pair.get("inliers"),
+                parallax_px=float(kf_parallax) if kf_parallax is not None and np.isfinite(kf_parallax) else None,
+                visual_factor=None if fails is None or j == 0 else fails == fails_before, backend_ms=back_ms[-1]))
+            fails_before = fails
         prev_feat, prev_t = feat, t
         bar.update(1)
     bar.close()
@@ -456,7 +481,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool) -> RunResult:
     return RunResult(record=rec, t_ns=np.asarray(t_est, np.int64), T_world_body=np.asarray(T_est),
                      gt_t_ns=gt_t, gt_T_world_body=gt_T, alignment=alignment,
                      scores=np.stack(scores_all) if scores_all else None,
-                     keep_cells=np.stack(cells_all) if cells_all else None, per_pair=per_pair)
+                     keep_cells=np.stack(cells_all) if cells_all else None, per_pair=per_pair, frames=frames_log)
 
 
 def _initialize_vio(vio, seq: Sequence, cfg: RunConfig, t_ns: int) -> None:
@@ -568,14 +593,27 @@ def write_result(out_dir: Path, seq: Sequence, cfg: RunConfig, result: RunResult
     return record
 
 
-def run(cfg: RunConfig, out: str | Path, force: bool = False, progress: bool = True) -> dict:
-    """``ldyno-vio run`` with a dataset: estimate, score, and write ``out`` atomically. Returns the record."""
+def _viewer(viz: bool):
+    """The viewer module when ``viz`` (InputError now, before the run, when the rerun SDK is missing), else None."""
+    if not viz:
+        return None
+    from ldyno.evaluation import viewer
+    viewer.require_rerun()
+    return viewer
+
+
+def run(cfg: RunConfig, out: str | Path, force: bool = False, progress: bool = True, viz: bool = False) -> dict:
+    """``ldyno-vio run`` with a dataset: estimate, score, and write ``out`` atomically. Returns the record.
+    ``viz``: also ``out/run.rrd`` for the rerun viewer (an output, not an estimation setting: not in RunConfig)."""
     from ldyno.outdir import atomic_dir, check_out_dir
     check_out_dir(out, force)
+    viewer = _viewer(viz)
     seq = resolve_sequence(cfg)
-    result = run_sequence(seq, cfg, progress=progress)
+    result = run_sequence(seq, cfg, progress=progress, record_frames=viz)
     with atomic_dir(out, force) as tmp:
         record = write_result(tmp, seq, cfg, result)
+        if viewer is not None:
+            viewer.write_rrd(tmp / viewer.RRD_NAME, seq, cfg, result, progress=progress)
     return record
 
 
@@ -609,19 +647,24 @@ def default_sequence(progress: bool = True) -> Path:
     return path
 
 
-def run_default(cfg: RunConfig, out: str | Path, force: bool = False, progress: bool = True) -> tuple[dict, dict]:
+def run_default(cfg: RunConfig, out: str | Path, force: bool = False, progress: bool = True,
+                viz: bool = False) -> tuple[dict, dict]:
     """The embedded default: the cached synthetic room with ``cfg``'s mask (learned by default) in ``out``
-    and the same run over the full image in ``out/full``. Returns (masked record, full-image record)."""
+    and the same run over the full image in ``out/full``. Returns (masked record, full-image record).
+    ``viz``: also ``out/run.rrd`` (the masked run) for the rerun viewer."""
     from ldyno.outdir import atomic_dir, check_out_dir
     check_out_dir(out, force)
+    viewer = _viewer(viz)
     path = default_sequence(progress)
     cfg = dataclasses.replace(cfg, dataset="synthetic", path=str(path))
     seq = open_sequence("synthetic", path)
     full_cfg = dataclasses.replace(cfg, mask="none")
-    res = run_sequence(seq, cfg, progress)
+    res = run_sequence(seq, cfg, progress, record_frames=viz)
     res_full = run_sequence(seq, full_cfg, progress)
     with atomic_dir(out, force) as tmp:
         rec = write_result(tmp, seq, cfg, res)
+        if viewer is not None:
+            viewer.write_rrd(tmp / viewer.RRD_NAME, seq, cfg, res, progress=progress)
         (tmp / "full").mkdir()
         rec_full = write_result(tmp / "full", seq, full_cfg, res_full)
     return rec, rec_full
