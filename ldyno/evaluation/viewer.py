@@ -15,7 +15,8 @@ Entities (timelines ``frame``: index in the run, and ``time``: since the run's f
 ``world/estimate/body``           per frame: the current body pose (transform + axes)
 ``camera/image``                  per frame: cam0 (JPEG)
 ``camera/attention``              per frame: segmentation image over cam0 — dropped area dark; with a learned
-                                  mask, the attention of every cell in ten colour bins (dimmed where dropped)
+                                  mask, kept cells in ten jet colour bins of attention / frame max (every
+                                  cell's class names its bin, dropped ones too)
 ``camera/keypoints/kept``         per frame: the keypoints the run used (green)
 ``camera/keypoints/dropped``      per frame: keypoints a full-image detection finds where the mask drops (red)
 ``series/inliers``                per frame pair: two-view inliers, previous frame → this one
@@ -184,14 +185,15 @@ def attention_classes(view: FrameView) -> Optional[np.ndarray]:
 
 
 def class_colors() -> dict[int, tuple[str, tuple[int, int, int, int]]]:
-    """Segmentation class → (label, RGBA): jet by attention bin, dimmed and more opaque where dropped."""
+    """Segmentation class → (label, RGBA): kept cells in jet by attention bin, the dropped area dark (its labels
+    still say the attention bin)."""
     from matplotlib import colormaps
     jet = colormaps["jet"]
     out = {DROPPED_ID: ("dropped", (0, 0, 0, 150)), KEPT_ID: ("kept", (0, 0, 0, 0))}
     for b in range(ATTENTION_BINS):
         r, g, bl, _ = (np.asarray(jet((b + 0.5) / ATTENTION_BINS)) * 255).astype(int)
         lo, hi = b / ATTENTION_BINS, (b + 1) / ATTENTION_BINS
-        out[1 + b] = (f"dropped, attention {lo:.1f}-{hi:.1f}", (int(r * 0.3), int(g * 0.3), int(bl * 0.3), 170))
+        out[1 + b] = (f"dropped, attention {lo:.1f}-{hi:.1f}", (0, 0, 0, 150))
         out[1 + b + ATTENTION_BINS] = (f"kept, attention {lo:.1f}-{hi:.1f}", (int(r), int(g), int(bl), 90))
     return out
 
@@ -275,6 +277,7 @@ def render_png(out_png: str | Path, seq: "Sequence", cfg: "RunConfig", result: "
     """The viewer's content drawn with matplotlib: the 3-D trajectories, frame ``frame`` with its kept / dropped
     keypoints and the attention overlay, and the inliers and parallax / visual-factor series up to that frame."""
     from matplotlib.lines import Line2D
+    from matplotlib.ticker import MaxNLocator
 
     from ldyno.evaluation.plots import _figure, _save
     traj = trajectories(result)
@@ -294,8 +297,10 @@ def render_png(out_png: str | Path, seq: "Sequence", cfg: "RunConfig", result: "
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
-    ax.set_box_aspect(np.ptp(np.vstack([traj.est_xyz_m] + ([traj.gt_xyz_m] if traj.gt_xyz_m is not None else [])),
-                             axis=0) + 0.05)
+    extent = np.ptp(np.vstack([traj.est_xyz_m] + ([traj.gt_xyz_m] if traj.gt_xyz_m is not None else [])), axis=0)
+    ax.set_box_aspect(np.maximum(extent, 0.3 * extent.max() + 1e-6))   # metric, but a flat path stays visible
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.set_major_locator(MaxNLocator(4))
     ax.legend(loc="upper left", fontsize=8)
     ax.set_title("world/", fontsize=9)
 

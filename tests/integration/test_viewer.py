@@ -121,6 +121,17 @@ def test_frame_image_overlay_and_keypoints(viz_run, euroc_micro):
     assert np.mean(kept_fraction) == pytest.approx(metrics["search_space_ratio"], abs=1e-12)
 
 
+def test_viz_is_an_output_not_a_setting(viz_run, euroc_micro, tmp_path):
+    """The same run without --viz: the same trajectory and config bytes, no run.rrd."""
+    out, _, _ = viz_run
+    plain = tmp_path / "plain"
+    assert main(["run", "--dataset", "euroc", "--path", str(euroc_micro), "--max-frames", str(FRAMES), "--quiet",
+                 "--out", str(plain)]) == 0
+    for name in ("trajectory.tum", "config.yaml"):
+        assert (plain / name).read_bytes() == (out / name).read_bytes(), name
+    assert not (plain / viewer.RRD_NAME).exists()
+
+
 def test_viz_without_rerun_is_one_error_line(euroc_micro, tmp_path, capsys, monkeypatch):
     monkeypatch.setitem(sys.modules, "rerun", None)        # `import rerun` raises ImportError
     out = tmp_path / "run"
