@@ -56,9 +56,13 @@ ROTATION_ONLY_TRANSLATION_SIGMA_M = 1e3  # translation sigma of a rotation-only 
 class VioConfig:
     """Settings of :class:`VioSmoother`."""
 
-    smoother: str = "isam2"               # "isam2": incremental smoothing of the whole trajectory (no marginalisation);
+    smoother: str = "windowed"            # "windowed": iSAM2 over a window of window_s seconds, restarted from its
+                                          #   newest state and live landmarks with their marginal covariances as
+                                          #   priors (cost bounded, no fill-in from marginalising landmarks);
+                                          #   "isam2": incremental smoothing of the whole trajectory (no marginalisation);
                                           #   "fixed_lag": GTSAM IncrementalFixedLagSmoother with lag_s (see module doc)
     lag_s: float = 2.0                    # fixed_lag: window of the smoother, seconds (isam2: unused)
+    window_s: float = 8.0                 # windowed: length of one iSAM2 window, seconds
     factorization: str = "QR"             # iSAM2 factorisation, "QR" (robust) or "CHOLESKY" (faster, can fail)
     rot_sigma_rad: float = 0.02           # two-view rotation sigma (per axis) at ref_inliers inliers
     dir_sigma_rad: float = 0.05           # two-view translation-direction sigma (per tangent axis) at ref_inliers
@@ -87,9 +91,10 @@ class VioConfig:
     reset_rot_sigma_rad: float = 1e-2     # prior on the orientation when the window is restarted after a failure
     reset_pos_sigma_m: float = 1e-2       # prior on the position at a restart
     reset_vel_sigma_m_s: float = 5e-2     # prior on the velocity at a restart
-    relinearize_threshold: float = 1e-3   # iSAM2 relinearisation threshold (small: the direction factor is very
-                                          #   nonlinear at frame-to-frame baselines of a few centimetres)
-    relinearize_skip: int = 10            # iSAM2: check for relinearisation every this many updates
+    relinearize_threshold: float = 0.1    # iSAM2 relinearisation threshold (GTSAM's default; 1e-3 with landmarks
+                                          #   relinearised hundreds of variables at once: 20-40 ms spikes)
+    relinearize_skip: int = 1             # iSAM2: check for relinearisation every this many updates (every update:
+                                          #   a few variables at a time instead of a burst every 10th frame)
     partial_relinearization_check: bool = True  # iSAM2: check only the variables the update touched (cheaper)
     extra_iterations: int = 0             # extra iSAM2 iterations (empty updates) after each frame
     max_imu_gap_ns: int = DEFAULT_MAX_GAP_NS  # an IMU spacing above this between two frames is an error
@@ -118,8 +123,10 @@ class VioConfig:
         if self.robust_kernel not in ("huber", "cauchy", "geman_mcclure", "tukey"):
             raise BackendError(f"VioConfig.robust_kernel must be huber, cauchy, geman_mcclure or tukey, "
                                f"got {self.robust_kernel!r}")
-        if self.smoother not in ("isam2", "fixed_lag"):
-            raise BackendError(f"VioConfig.smoother must be 'isam2' or 'fixed_lag', got {self.smoother!r}")
+        if self.smoother not in ("windowed", "isam2", "fixed_lag"):
+            raise BackendError(f"VioConfig.smoother must be 'windowed', 'isam2' or 'fixed_lag', got {self.smoother!r}")
+        if not self.window_s > 0:
+            raise BackendError(f"VioConfig.window_s must be > 0, got {self.window_s}")
         if self.factorization not in ("QR", "CHOLESKY"):
             raise BackendError(f"VioConfig.factorization must be 'QR' or 'CHOLESKY', got {self.factorization!r}")
         if self.landmarks and not (self.pixel_sigma_px > 0 and self.landmark_min_obs >= 2):
@@ -203,6 +210,8 @@ class VioSmoother:
         self.gated_out = 0                    # of those, two-view results rejected by the IMU gate
         self.resets = 0                       # numerical failures of the smoother (window restarted)
         self.zupts = 0                        # frames that received a zero-velocity update
+        self.windows = 1                      # windowed smoother: iSAM2 windows so far
+        self._window_t0 = 0.0                 # start time (s) of the current window
         self._newest: dict[int, tuple] = {}   # state number → its value right after it was added
         self.frame_ms: list[float] = []       # wall time of each add_frame, ms
 
@@ -318,6 +327,12 @@ class VioSmoother:
             nav, b = self._read(k)
         except RuntimeError as exc:  # gtsam's IndeterminantLinearSystemException: restart the window
             nav, b = self._reset(k, x_pred, b_prev, ts, exc)
+        else:
+            if self.config.smoother == "windowed" and ts - self._window_t0 >= self.config.window_s:
+                try:
+                    self._rewindow(k, nav, b, ts)
+                except RuntimeError as exc:
+                    nav, b = self._reset(k, nav, b, ts, exc)
         self._last = (nav, b)
         self._lm_point.clear()               # landmark positions are re-read from the smoother when next needed
         self._newest[k] = (nav.pose().matrix(), nav.velocity(), b.gyroscope(), b.accelerometer())
@@ -452,14 +467,15 @@ class VioSmoother:
         cand = sorted((t for t, tr in self._tracks.items() if t in live and len(tr) >= cfg.landmark_min_obs),
                       key=lambda t: (-len(self._tracks[t]), t))
         n_new = 0
-        for tid in cand:
+        mats: dict[int, np.ndarray] = {}
+        for tid in cand[: 3 * cfg.max_new_landmarks]:     # bounded work per keyframe
             if n_new >= cfg.max_new_landmarks or len(self._lm) >= cfg.max_landmarks:
                 break
             tr = self._tracks[tid]
             for i, _ in tr:
-                if i not in cams:
-                    cams[i] = self._smoother.calculateEstimatePose3(C(i))
-            p = self._triangulate([cams[i] for i, _ in tr], [o for _, o in tr])
+                if i not in mats:
+                    mats[i] = (cams[i] if i in cams else self._smoother.calculateEstimatePose3(C(i))).matrix()
+            p = self._triangulate([mats[i] for i, _ in tr], [o for _, o in tr])
             if p is None:
                 continue
             lm = self._n_lm
@@ -480,39 +496,74 @@ class VioSmoother:
         self.landmark_factors += added
         return added
 
-    def _triangulate(self, cams: list, xys: list) -> np.ndarray | None:
-        """Linear (DLT) triangulation of one point seen by camera poses ``cams`` (T_world_cam) at normalised ``xys``;
+    def _triangulate(self, T_world_cam: list, xys: list) -> np.ndarray | None:
+        """Linear (DLT) triangulation of one point seen by camera poses ``T_world_cam`` (4×4) at normalised ``xys``;
         None unless its rays span ``landmark_min_parallax_deg``, it lies at a sane depth and reprojects well."""
         cfg = self.config
-        T = [c.matrix() for c in cams]
-        rays = []
-        A = []
-        for Twc, xy in zip(T, xys):
-            Tcw = np.linalg.inv(Twc)
-            P = Tcw[:3]
-            A.append(xy[0] * P[2] - P[0])
-            A.append(xy[1] * P[2] - P[1])
-            b = Twc[:3, :3] @ np.array([xy[0], xy[1], 1.0])
-            rays.append(b / np.linalg.norm(b))
-        cosang = float(np.clip(rays[0] @ rays[-1], -1.0, 1.0))
-        if np.degrees(np.arccos(cosang)) < cfg.landmark_min_parallax_deg:
+        T = np.asarray(T_world_cam)                       # (n,4,4)
+        xy = np.asarray(xys, dtype=np.float64)            # (n,2)
+        R, c = T[:, :3, :3], T[:, :3, 3]
+        xh = np.c_[xy, np.ones(len(xy))]
+        r0, r1 = R[0] @ xh[0], R[-1] @ xh[-1]
+        cosang = r0 @ r1 / (np.linalg.norm(r0) * np.linalg.norm(r1))
+        if cosang > np.cos(np.radians(cfg.landmark_min_parallax_deg)):
             return None
-        X_h = np.linalg.svd(np.asarray(A))[2][-1]
+        Rt = np.transpose(R, (0, 2, 1))                   # R_cam_world
+        P = np.concatenate([Rt, -(Rt @ c[:, :, None])], axis=2)   # (n,3,4) = [R_cw | t_cw]
+        A = np.concatenate([xy[:, :1] * P[:, 2] - P[:, 0], xy[:, 1:] * P[:, 2] - P[:, 1]])
+        X_h = np.linalg.svd(A)[2][-1]
         if abs(X_h[3]) < 1e-12:
             return None
         p = X_h[:3] / X_h[3]
+        pc = np.einsum("nij,nj->ni", Rt, p[None] - c)
         lo, hi = cfg.landmark_depth_m
-        tol = cfg.landmark_max_reproj_px / self._focal_px
-        for Twc, xy in zip(T, xys):
-            pc = Twc[:3, :3].T @ (p - Twc[:3, 3])
-            if not lo <= pc[2] <= hi or np.hypot(*(pc[:2] / pc[2] - xy)) > tol:
-                return None
+        if np.any(pc[:, 2] < lo) or np.any(pc[:, 2] > hi):
+            return None
+        err = np.hypot(*(pc[:, :2] / pc[:, 2:] - xy).T)
+        if np.any(err > cfg.landmark_max_reproj_px / self._focal_px):
+            return None
         return p
 
     def _new_smoother(self):
         if self.config.smoother == "fixed_lag":
             return gtsam.IncrementalFixedLagSmoother(self.config.lag_s, self._isam_params)
         return _Isam2Window(self._isam_params)
+
+    def _rewindow(self, k: int, nav: gtsam.NavState, b, ts: float) -> None:
+        """Start a new iSAM2 window at state ``k``: its pose, velocity and bias and every live landmark carry over
+        as priors with their marginal covariances (cross-correlations are dropped); earlier states keep their
+        last smoothed values."""
+        sm = self._smoother
+        cov = {key: sm.marginalCovariance(key) for key in (X(k), V(k), B(k))}
+        lms = {lm: (sm.calculateEstimatePoint3(L(lm)), sm.marginalCovariance(L(lm))) for lm, _ in self._lm.values()}
+        for i in range(self._oldest, k):
+            if i not in self._done:
+                nv, bi = self._read(i)
+                self._done[i] = (nv.pose().matrix(), nv.velocity(), bi.gyroscope(), bi.accelerometer())
+        self._oldest = k
+        self._smoother = self._new_smoother()
+        self._window_t0 = ts
+        self.windows += 1
+        for tid in list(self._tracks):
+            self._tracks[tid] = [o for o in self._tracks[tid] if o[0] >= k]
+
+        def gauss(c):
+            c = 0.5 * (c + c.T)
+            return gtsam.noiseModel.Gaussian.Covariance(c + np.eye(len(c)) * 1e-12 * max(np.trace(c), 1e-12))
+        graph = gtsam.NonlinearFactorGraph()
+        values = gtsam.Values()
+        graph.add(gtsam.PriorFactorPose3(X(k), nav.pose(), gauss(cov[X(k)])))
+        graph.add(gtsam.PriorFactorVector(V(k), nav.velocity(), gauss(cov[V(k)])))
+        graph.add(gtsam.PriorFactorConstantBias(B(k), b, gauss(cov[B(k)])))
+        graph.add(gtsam.BetweenFactorPose3(X(k), C(k), self._T_bc, self._link_noise))
+        values.insert(X(k), nav.pose())
+        values.insert(V(k), nav.velocity())
+        values.insert(B(k), b)
+        values.insert(C(k), nav.pose().compose(self._T_bc))
+        for lm, (p, c) in lms.items():
+            graph.add(gtsam.PriorFactorPoint3(L(lm), p, gauss(c)))
+            values.insert(L(lm), p)
+        self._smoother.update(graph, values, {})
 
     def _reset(self, k: int, x_pred: gtsam.NavState, b_prev, ts: float, exc: Exception):
         """Restart the smoother at state ``k`` (IMU prediction, reset priors) after a numerical failure.
@@ -530,6 +581,7 @@ class VioSmoother:
                     self._done[i] = self._newest[i]
         self._oldest = k
         self._smoother = self._new_smoother()
+        self._window_t0 = ts
         self._lm.clear()
         self._tracks.clear()
         graph = gtsam.NonlinearFactorGraph()
@@ -596,6 +648,9 @@ class _Isam2Window:
 
     def calculateEstimatePoint3(self, key):
         return self._isam.calculateEstimatePoint3(key)
+
+    def marginalCovariance(self, key):
+        return self._isam.marginalCovariance(key)
 
     def calculateEstimate(self):
         return self._isam.calculateEstimate()
