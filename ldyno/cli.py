@@ -27,6 +27,7 @@ EPILOG_INFO = """examples:
   ldyno-vio info --dataset euroc --path ../shared/data/euroc_V1_01_easy_micro
   ldyno-vio info --dataset kitti --path 2011_09_26/2011_09_26_drive_0001_sync --json
   ldyno-vio info --dataset synthetic --path /tmp/room --check-images   # also decode every image
+  ldyno-vio info --dataset rosbag --path V1_01_easy.bag --calib camchain-imucam.yaml --imu-calib imu.yaml
 """
 EPILOG_PROXIES = """examples:
   ldyno-vio proxies --dataset euroc --path SEQ --window-s 0.5 --init groundtruth --out proxies.csv
@@ -39,6 +40,8 @@ EPILOG_RUN = """examples:
   ldyno-vio run --out out/demo                       # embedded default: synthetic room, shipped checkpoint
   ldyno-vio run --dataset euroc --path MH_01_easy --detector orb --mask learned --out out/mh01
   ldyno-vio run --dataset euroc --path SEQ --mask none --backend vo --scale groundtruth --out out/vo
+  ldyno-vio run --dataset rosbag --path V1_01_easy.bag --calib camchain-imucam.yaml --imu-calib imu.yaml \
+      --groundtruth V1_01_easy/mav0/state_groundtruth_estimate0/data.csv --out out/bag
 """
 EPILOG_COMPARE = """examples:
   ldyno-vio compare --out out/compare                      # embedded synthetic room, shipped checkpoint
@@ -70,12 +73,15 @@ def _add_common(p: argparse.ArgumentParser, *, out: bool = True, seed: bool = Tr
 
 
 def _add_dataset(p: argparse.ArgumentParser, *, required: bool = True, multi: bool = False) -> None:
-    p.add_argument("--dataset", choices=["euroc", "kitti", "synthetic"], required=required and not multi,
+    from ldyno.data import DATASETS
+    from ldyno.data.rosbag import add_bag_arguments
+    p.add_argument("--dataset", choices=DATASETS, required=required and not multi,
                    default=None if required else None, help="data set format")
     if multi:
         p.add_argument("--path", action="append", required=required, help="sequence folder (repeatable)")
     else:
         p.add_argument("--path", required=required, help="sequence folder")
+    add_bag_arguments(p)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -189,7 +195,8 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 def _cmd_info(args: argparse.Namespace) -> int:
     from ldyno.data import open_sequence
     from ldyno.data.info import check_images, format_info, sequence_info
-    seq = open_sequence(args.dataset, args.path)
+    from ldyno.data.rosbag import bag_config_from_args
+    seq = open_sequence(args.dataset, args.path, bag_config_from_args(args))
     info = sequence_info(seq)
     if args.check_images:
         info["image_check"] = check_images(seq, progress=not args.quiet)
@@ -199,8 +206,9 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 def _cmd_proxies(args: argparse.Namespace) -> int:
     from ldyno.data import open_sequence
+    from ldyno.data.rosbag import bag_config_from_args
     from ldyno.proxies import write_proxies
-    seq = open_sequence(args.dataset, args.path)
+    seq = open_sequence(args.dataset, args.path, bag_config_from_args(args))
     n = write_proxies(seq, Path(args.out), window_s=args.window_s, init=args.init, force=args.force)
     print(f"wrote {n} proxies to {args.out}")
     return 0
@@ -262,7 +270,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if paths:
         if base.dataset is None:
             raise InputError("--path needs --dataset")
-        seqs = [open_sequence(base.dataset, p) for p in paths]
+        seqs = [open_sequence(base.dataset, p, base.rosbag) for p in paths]
     else:
         seqs = [open_sequence("synthetic", pipeline.default_sequence(not args.quiet))]
     masks = [m.strip() for m in args.masks.split(",") if m.strip()]

@@ -22,6 +22,7 @@ from backend.vio import VioConfig
 from frontend.detectors import DetectorConfig
 from frontend.geometry import GeometryConfig
 from ldyno.data import Sequence, open_sequence
+from ldyno.data.rosbag import BagConfig
 from ldyno.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -39,6 +40,7 @@ class RunConfig:
     dataset: Optional[str] = None          # euroc | kitti | synthetic; None = the embedded default sequence
     path: Optional[str] = None             # sequence folder; None with dataset euroc = $LDYNO_DATA/euroc/<sequence>
     sequence: str = "MH_01_easy"           # sequence name looked up under $LDYNO_DATA/<dataset>/ when path is None
+    rosbag: BagConfig = field(default_factory=BagConfig)  # dataset rosbag: Kalibr files, topics, ground truth
     detector: str = "orb"                  # orb | sift | fast | kaze | akaze | brisk | superpoint | xfeat
     mask: str = "learned"                  # learned | none | random | oracle
     keep_ratio: float = 0.51               # fraction of the image area the mask keeps (learned, random)
@@ -123,7 +125,7 @@ def resolve_sequence(cfg: RunConfig) -> Sequence:
         path = str(Path(root) / cfg.dataset / cfg.sequence)
         if not Path(path).is_dir():
             raise InputError(f"no sequence there; expected {layout}", path)
-    return open_sequence(cfg.dataset, path)
+    return open_sequence(cfg.dataset, path, cfg.rosbag)
 
 
 def _mean_std(values: list[float]) -> tuple[Optional[float], Optional[float]]:

@@ -68,7 +68,7 @@ def max_gap_ns_of(seq: Sequence) -> int:
 
 
 def _imu_file(seq: Sequence) -> Path:
-    return Path(seq.path) / "mav0" / "imu0" / "data.csv" if seq.dataset != "kitti" else Path(seq.path)
+    return Path(seq.path) / "mav0" / "imu0" / "data.csv" if seq.dataset not in ("kitti", "rosbag") else Path(seq.path)
 
 
 def groundtruth_states(gt: GroundTruth, t_ns: np.ndarray, path) -> NavStateArrays:

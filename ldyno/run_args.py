@@ -10,6 +10,8 @@ import argparse
 from typing import Any
 
 from ldyno.config import load_yaml, merge
+from ldyno.data import DATASETS
+from ldyno.data.rosbag import add_bag_arguments
 from ldyno.pipeline import BACKENDS, MASKS, RunConfig
 
 DETECTOR_CHOICES = ("orb", "sift", "fast", "kaze", "akaze", "brisk", "superpoint", "xfeat")
@@ -18,8 +20,9 @@ DETECTOR_CHOICES = ("orb", "sift", "fast", "kaze", "akaze", "brisk", "superpoint
 def add_run_arguments(p: argparse.ArgumentParser, *, single: bool = True) -> None:
     """Flags shared by ``run`` (``single``) and the drivers over it (which take lists instead)."""
     p.add_argument("--config", default=None, help="YAML file with RunConfig keys (flags override it)")
-    p.add_argument("--dataset", choices=["euroc", "kitti", "synthetic"], default=None,
+    p.add_argument("--dataset", choices=DATASETS, default=None,
                    help="data set format (omit for the embedded default synthetic sequence)")
+    add_bag_arguments(p)
     if single:
         p.add_argument("--path", default=None, help="sequence folder (default: $LDYNO_DATA/<dataset>/<sequence>)")
         p.add_argument("--detector", choices=DETECTOR_CHOICES, default=None, help="keypoint detector (default orb)")
@@ -62,6 +65,10 @@ def run_config_from_args(args: argparse.Namespace) -> RunConfig:
         det["superpoint"] = {"weights": args.superpoint_weights}
     if det:
         flags["detectors"] = det
+    bag = {k: getattr(args, k) for k in ("calib", "imu_calib", "image_topic", "imu_topic", "groundtruth")
+           if getattr(args, k, None) is not None}
+    if bag:
+        flags["rosbag"] = bag
     if getattr(args, "lag_s", None) is not None:
         flags["vio"] = {"lag_s": args.lag_s}
     return merge(cfg, flags, source="command line").validate()

@@ -54,6 +54,9 @@ def sequence_info(seq: Sequence) -> dict[str, Any]:
     }
     imu["T_body_imu"] = _matrix(seq.imu.T_body_imu)
     out: dict[str, Any] = {"name": seq.name, "dataset": seq.dataset, "path": str(seq.path), "imu": imu}
+    if seq.dataset == "rosbag":   # every topic of the bag, not only the two read
+        from ldyno.data.rosbag import topic_table
+        out["topics"] = topic_table(seq.path)
     spans = [(seq.imu.t_ns[0], seq.imu.t_ns[-1])]
     if seq.images is not None and seq.camera is not None:
         cam = _stream(seq.images.t_ns, seq.camera.rate_hz)
@@ -67,6 +70,7 @@ def sequence_info(seq: Sequence) -> dict[str, Any]:
             "T_body_cam_translation_m": [float(v) for v in c.T_body_cam[:3, 3]],
             "has_depth": seq.images.has_depth,
             "has_dynamic_mask": seq.images.has_dynamic_mask,
+            "cam_imu_offset_ns": int(seq.cam_imu_offset_ns),
         })
         out["cam0"] = cam
         spans.append((seq.images.t_ns[0], seq.images.t_ns[-1]))
@@ -121,6 +125,10 @@ def format_info(info: dict[str, Any]) -> str:
     """Human-readable text of :func:`sequence_info` (plus ``info['image_check']`` when present)."""
     lines = [f"sequence {info['name']} ({info['dataset']}) at {info['path']}"]
     pad = " " * 15
+    for t in info.get("topics", []):
+        rate = "rate unknown" if t["rate_hz"] is None else f"{t['rate_hz']:g} Hz"
+        lines.append(f"  topic {t['topic']:<24} {t['type']:<32} {t['count']:>7} messages at {rate}, "
+                     f"{t['duration_s']:.3f} s")
 
     def stream_line(label: str, s: dict[str, Any], unit: str) -> str:
         gap = "" if s["max_gap_ms"] is None else f", max gap {s['max_gap_ms']:.1f} ms"
@@ -142,6 +150,9 @@ def format_info(info: dict[str, Any]) -> str:
         lines.append(f"{pad}T_body_cam translation ({t[0]:.4f}, {t[1]:.4f}, {t[2]:.4f}) m; "
                      f"depth: {'yes' if cam['has_depth'] else 'no'}, "
                      f"dynamic_mask: {'yes' if cam['has_dynamic_mask'] else 'no'}")
+        if cam.get("cam_imu_offset_ns"):
+            lines.append(f"{pad}camera clock offset t_imu = t_cam + {cam['cam_imu_offset_ns'] / 1e6:.3f} ms "
+                         f"(recorded, not applied)")
     else:
         lines.append("  cam0         none (IMU-only commands only)")
     gt = info["groundtruth"]

@@ -286,12 +286,14 @@ class Sequence:
     """One recorded (or rendered) sequence, whatever the source format."""
 
     name: str                                 # sequence name (folder name)
-    dataset: str                              # "euroc" | "kitti" | "synthetic"
+    dataset: str                              # "euroc" | "kitti" | "synthetic" | "rosbag"
     path: Path                                # where it was read from
     imu: ImuData                              # IMU samples (always present)
     camera: Optional[CameraModel] = None      # cam0 model (None for IMU-only folders)
     images: Optional[ImageStream] = None      # cam0 frames (None for IMU-only folders)
     groundtruth: Optional[GroundTruth] = None # ground truth, when the data set has it
+    cam_imu_offset_ns: int = 0                # camera clock offset: t_imu = t_cam + this (Kalibr's
+                                              #   timeshift_cam_imu); recorded, not applied to t_ns
 
     def require_images(self) -> ImageStream:
         if self.images is None or self.camera is None:

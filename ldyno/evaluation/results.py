@@ -120,9 +120,12 @@ def _load_frames(run: RunFolder, t_ns: np.ndarray) -> Optional[list]:
     if found is None:
         run.warn(f"{CONFIG} names no dataset/path; attention overlays skipped")
         return None
+    from ldyno.config import merge
     from ldyno.data import open_sequence
+    from ldyno.data.rosbag import BagConfig
+    bag = cfg.get("rosbag") if found[0] == "rosbag" else None   # the Kalibr files and topics of a bag run
     try:
-        seq = open_sequence(*found)
+        seq = open_sequence(*found, merge(BagConfig(), bag, source=str(cfg_path)) if isinstance(bag, dict) else None)
         images = seq.require_images()
         frames = []
         for t in t_ns:

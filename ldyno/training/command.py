@@ -8,7 +8,9 @@ from ldyno.errors import InputError
 
 
 def add_train_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--dataset", choices=["euroc", "kitti", "synthetic"], required=True, help="data set format")
+    from ldyno.data import DATASETS
+    from ldyno.data.rosbag import add_bag_arguments
+    p.add_argument("--dataset", choices=DATASETS, required=True, help="data set format")
     p.add_argument("--path", action="append", required=True, help="sequence folder (repeatable)")
     p.add_argument("--epochs", type=int, default=None, help="total epochs (default from config: 10)")
     p.add_argument("--objective", choices=["pose", "pose+consistency"], default=None,
@@ -19,12 +21,14 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=None, help="random seed (default from config: 0)")
     p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto", help="where to train")
     p.add_argument("--config", default=None, help="YAML file: train keys at top level, model keys under 'model:'")
+    add_bag_arguments(p)
 
 
 def train_from_args(args: argparse.Namespace):
     """Merge defaults ← --config ← flags, open the sequences and train (see :func:`ldyno.training.train`)."""
     from ldyno.config import load_yaml
     from ldyno.data import open_sequence
+    from ldyno.data.rosbag import bag_config_from_args
     from ldyno.training.loop import config_from_sources, train
     if args.resume and args.force:
         raise InputError("--resume and --force exclude each other")
@@ -32,6 +36,6 @@ def train_from_args(args: argparse.Namespace):
                                    ("batch_size", args.batch_size), ("window", args.window)) if v is not None}
     cfg = config_from_sources(load_yaml(args.config) if args.config else None, overrides,
                               source=args.config or "config")
-    sequences = [open_sequence(args.dataset, p) for p in args.path]
+    sequences = [open_sequence(args.dataset, p, bag_config_from_args(args)) for p in args.path]
     return train(cfg, sequences, args.out, resume=args.resume, force=args.force, device=args.device,
                  progress=not args.quiet)
