@@ -113,6 +113,8 @@ def resolve_sequence(cfg: RunConfig) -> Sequence:
     if cfg.dataset is None:
         raise InputError("no dataset given (use --dataset and --path, or no arguments for the embedded default)")
     path = cfg.path
+    if path is None and cfg.dataset == "rosbag":
+        raise InputError("--dataset rosbag needs --path BAG (a ROS1 .bag file or a ROS2 bag folder)")
     if path is None:
         root = os.environ.get("LDYNO_DATA")
         where = f"$LDYNO_DATA/{cfg.dataset}/{cfg.sequence}"

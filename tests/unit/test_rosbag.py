@@ -208,6 +208,9 @@ def test_other_bag_refusals(asl, calib, tmp_path, capsys):
                                "--imu-calib imu.yaml\n")
     rc, err = _cli(capsys, "info", "--dataset", "euroc", "--path", tmp_path, "--calib", calib[0])
     assert rc == 2 and err == "error: --calib only with --dataset rosbag (not euroc)\n"
+    rc, err = _cli(capsys, "run", "--dataset", "rosbag", "--calib", calib[0], "--imu-calib", calib[1],
+                   "--out", tmp_path / "out")
+    assert rc == 2 and err == "error: --dataset rosbag needs --path BAG (a ROS1 .bag file or a ROS2 bag folder)\n"
     rc, err = _info(capsys, tmp_path / "nope.bag", calib)
     assert rc == 2 and err == f"error: {tmp_path / 'nope.bag'}: bag does not exist\n"
     junk = tmp_path / "junk.bag"
