@@ -197,14 +197,22 @@ def _bag_path(path: str | Path) -> Path:
     return path
 
 
+def _bag_errors() -> tuple[type[BaseException], ...]:
+    """What ``rosbags`` raises on a broken or truncated bag (and the OS on an unreadable one)."""
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Reader1Error
+    from rosbags.rosbag2 import ReaderError as Reader2Error
+    return AnyReaderError, Reader1Error, Reader2Error, OSError, ValueError, KeyError, EOFError
+
+
 def _open_reader(path: Path):
     """An opened ``rosbags`` AnyReader; its errors become InputError."""
-    from rosbags.highlevel import AnyReader, AnyReaderError
+    from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
     try:
         reader = AnyReader([path], default_typestore=get_typestore(Stores.LATEST))
         reader.open()
-    except (AnyReaderError, OSError, ValueError, KeyError) as exc:
+    except _bag_errors() as exc:
         raise InputError(f"cannot read bag ({exc})", path) from None
     return reader
 
@@ -307,7 +315,11 @@ class BagFrames:
         """uint8 H×W grey image of message ``ordinal`` (header stamp ``t_ns``, for messages)."""
         what = f"{self.topic} frame at t={int(t_ns)}"
         with self._lock:
-            msg, msgtype = self._raw(int(ordinal))
+            try:
+                msg, msgtype = self._raw(int(ordinal))
+            except _bag_errors() as exc:
+                self._cursor = None
+                raise InputError(f"{what}: cannot read the message ({exc})", self.path) from None
         img = _grey(msg, msgtype, what, self.path)
         if img.shape != (self.height, self.width):
             raise InputError(f"{what} is {img.shape[1]}x{img.shape[0]}, expected {self.width}x{self.height}",
@@ -385,6 +397,8 @@ def read_rosbag(path: str | Path, bag: BagConfig) -> Sequence:
                                  f"{cam.width}x{cam.height} (resolution)", path)
             img_stamp.append(stamp)
             img_bag_t.append(t_bag)
+    except _bag_errors() as exc:
+        raise InputError(f"cannot read bag ({exc})", path) from None
     finally:
         reader.close()
 
@@ -448,6 +462,8 @@ def topic_table(path: str | Path) -> list[dict[str, Any]]:
         times: dict[str, list[int]] = {name: [] for name in topics}
         for conn, t_bag, _ in reader.messages():
             times[conn.topic].append(t_bag)
+    except _bag_errors() as exc:
+        raise InputError(f"cannot read bag ({exc})", path) from None
     finally:
         reader.close()
     rows = []

@@ -217,6 +217,10 @@ def test_other_bag_refusals(asl, calib, tmp_path, capsys):
     junk.write_bytes(b"not a bag at all")
     rc, err = _info(capsys, junk, calib)
     assert rc == 2 and err.startswith(f"error: {junk}: cannot read bag (") and err.count("\n") == 1
+    cut = tmp_path / "cut.bag"                                      # truncated: its index is gone
+    cut.write_bytes(bag.read_bytes()[: bag.stat().st_size // 2])
+    rc, err = _info(capsys, cut, calib)
+    assert rc == 2 and err.startswith(f"error: {cut}: cannot read bag (") and err.count("\n") == 1
     cam_only = tmp_path / "camchain.yaml"
     cam_only.write_text("\n".join(ln for ln in calib[0].read_text().splitlines() if "T_cam_imu" not in ln
                                   and not ln.startswith("  - [")) + "\n")
