@@ -22,6 +22,7 @@ from backend.vio import VioConfig
 from frontend.detectors import DetectorConfig
 from frontend.geometry import GeometryConfig
 from ldyno.data import Sequence, open_sequence
+from ldyno.data.rosbag import BagConfig
 from ldyno.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -41,6 +42,7 @@ class RunConfig:
     dataset: Optional[str] = None          # euroc | kitti | synthetic; None = the embedded default sequence
     path: Optional[str] = None             # sequence folder; None with dataset euroc = $LDYNO_DATA/euroc/<sequence>
     sequence: str = "MH_01_easy"           # sequence name looked up under $LDYNO_DATA/<dataset>/ when path is None
+    rosbag: BagConfig = field(default_factory=BagConfig)  # dataset rosbag: Kalibr files, topics, ground truth
     detector: str = "orb"                  # orb | sift | fast | kaze | akaze | brisk | superpoint | xfeat
     mask: str = "learned"                  # learned | none | random | oracle
     keep_ratio: float = 0.51               # fraction of the image area the mask keeps (learned, random)
@@ -49,8 +51,9 @@ class RunConfig:
     init: str = "auto"                     # first state: auto (the robot's own sensors: a still start found in the
                                            #   IMU) | still (assume the first still_s seconds are still) |
                                            #   groundtruth (evaluation aid: the true first state; recorded as such)
-    cam_imu_offset_ns: int = 0             # camera–IMU time offset: a frame stamped t_cam was taken at IMU time
-                                           #   t_cam + cam_imu_offset_ns (Kalibr's timeshift_cam_imu)
+    cam_imu_offset_ns: Optional[int] = None  # camera–IMU time offset: a frame stamped t_cam was taken at IMU time
+                                           #   t_cam + offset; None = the data's own (Kalibr's timeshift_cam_imu
+                                           #   for a bag, else 0)
     checkpoint: Optional[str] = None       # learned mask weights; None = the shipped checkpoint
     attention_smoothing: float = 0.9       # EMA of attention scores across frames, in [0, 1) (0.9 measured better
                                            #   than none on the held-out sequence: ldyno/checkpoints/README.md)
@@ -133,6 +136,8 @@ def resolve_sequence(cfg: RunConfig) -> Sequence:
     if cfg.dataset is None:
         raise InputError("no dataset given (use --dataset and --path, or no arguments for the embedded default)")
     path = cfg.path
+    if path is None and cfg.dataset == "rosbag":
+        raise InputError("--dataset rosbag needs --path BAG (a ROS1 .bag file or a ROS2 bag folder)")
     if path is None:
         root = os.environ.get("LDYNO_DATA")
         where = f"$LDYNO_DATA/{cfg.dataset}/{cfg.sequence}"
@@ -145,7 +150,7 @@ def resolve_sequence(cfg: RunConfig) -> Sequence:
         path = str(Path(root) / cfg.dataset / cfg.sequence)
         if not Path(path).is_dir():
             raise InputError(f"no sequence there; expected {layout}", path)
-    return open_sequence(cfg.dataset, path)
+    return open_sequence(cfg.dataset, path, cfg.rosbag)
 
 
 def _mean_std(values: list[float]) -> tuple[Optional[float], Optional[float]]:
@@ -291,7 +296,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
         idx = idx[: cfg.max_frames]
     if len(idx) < 2:
         raise InputError(f"needs at least 2 frames from frame {cfg.first_frame}, the sequence has {n_all}", seq.path)
-    t_frames = frame_times_imu(images.t_ns, cfg)[idx]
+    t_frames = frame_times_imu(images.t_ns, cfg, seq)[idx]
     hw = (cam.height, cam.width)
     has_gt = seq.groundtruth is not None
     if cfg.backend == "vo" and cfg.scale == "groundtruth" and not has_gt:
@@ -566,9 +571,11 @@ class _Tracks:
 START_SEARCH_S = 10.0   # init auto: how far into the sequence the still start is looked for (IMU only)
 
 
-def frame_times_imu(t_cam_ns: np.ndarray, cfg: RunConfig) -> np.ndarray:
-    """Frame times on the IMU clock (``t_cam + cam_imu_offset_ns``): the times of the estimate's states."""
-    return np.asarray(t_cam_ns, dtype=np.int64) + int(cfg.cam_imu_offset_ns)
+def frame_times_imu(t_cam_ns: np.ndarray, cfg: RunConfig, seq: Sequence) -> np.ndarray:
+    """Frame times on the IMU clock (``t_cam + offset``; the config's offset, else the data's): the times of the
+    estimate's states."""
+    off = cfg.cam_imu_offset_ns if cfg.cam_imu_offset_ns is not None else int(getattr(seq, "cam_imu_offset_ns", 0))
+    return np.asarray(t_cam_ns, dtype=np.int64) + int(off)
 
 
 def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
@@ -602,7 +609,7 @@ def _run_imu_only(seq: Sequence, cfg: RunConfig, t_start: float) -> RunResult:
     from ldyno.proxies import groundtruth_states, imu_noise_of, imu_samples_of
     samples = imu_samples_of(seq)
     if seq.images is not None:
-        t_frames = frame_times_imu(seq.images.t_ns, cfg)[cfg.first_frame:]
+        t_frames = frame_times_imu(seq.images.t_ns, cfg, seq)[cfg.first_frame:]
     else:
         t_frames = seq.require_groundtruth().t_ns[cfg.first_frame:]
     if cfg.max_frames is not None:
