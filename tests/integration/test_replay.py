@@ -1,0 +1,112 @@
+"""``synth --replay``: the real V1_01 IMU and flight of the shared slice, cam0 rendered along it (issue 10).
+
+Truth checks as for ``synth``: the IMU is the source's byte for byte, the ground truth is the source's moved by
+one rigid motion about z (relative motions unchanged), the flight stays inside the room, frames sit on IMU
+samples (or the requested offset after them), and warping a frame with its depth and the ground-truth poses
+reproduces the next one. Then the estimator on it: no ground truth is read, no smoother reset, and the VIO
+tracks the real take-off far better than the IMU alone.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ldyno.data import open_sequence
+from ldyno.data.synthetic.replay import ReplayConfig, generate_replay
+from ldyno.data.synthetic.scene import ROOM_MAX, ROOM_MIN
+from test_synth_truth import _median_warp_error
+
+
+@pytest.fixture(scope="module")
+def replay(euroc_micro: Path, tmp_path_factory) -> Path:
+    """12 s of the V1_01 flight (the still start and the take-off), 3 distractors."""
+    out = tmp_path_factory.mktemp("replay") / "v101"
+    return generate_replay(ReplayConfig(source=str(euroc_micro), duration_s=12.0), out, progress=False)
+
+
+def test_replay_keeps_the_real_imu_and_moves_the_flight_rigidly(replay: Path, euroc_micro: Path):
+    src = euroc_micro / "mav0"
+    assert (replay / "mav0/imu0/data.csv").read_bytes() == (src / "imu0/data.csv").read_bytes()
+    seq, ref = open_sequence("euroc", replay), open_sequence("euroc", euroc_micro)
+    gt, gt0 = seq.groundtruth, ref.groundtruth
+    assert np.array_equal(gt.t_ns, gt0.t_ns)
+    T, T0 = gt.poses(), gt0.poses()
+    rel = np.linalg.inv(T[:-1]) @ T[1:]
+    rel0 = np.linalg.inv(T0[:-1]) @ T0[1:]
+    assert np.abs(rel - rel0).max() < 1e-9                   # same motion, other place
+    M = T[0] @ np.linalg.inv(T0[0])                          # the rigid placement: a rotation about z only
+    assert abs(M[2, 2] - 1.0) < 1e-9 and np.abs(M[2, :2]).max() < 1e-9
+    assert np.abs(M @ T0 - T).max() < 1e-6
+    assert np.allclose(gt.gyro_bias, gt0.gyro_bias) and np.allclose(gt.accel_bias, gt0.accel_bias)
+    # the rendered part of the flight stays inside the room, clear of the walls
+    t_img = seq.images.t_ns
+    p = T[(gt.t_ns >= t_img[0]) & (gt.t_ns <= t_img[-1]), :3, 3]
+    assert np.all(p > ROOM_MIN + 0.3) and np.all(p < ROOM_MAX - 0.3)
+
+
+def test_replay_frames_sit_on_imu_samples_at_20_hz(replay: Path, euroc_micro: Path, tmp_path: Path):
+    seq = open_sequence("euroc", replay)
+    t = seq.images.t_ns
+    assert len(t) == 241 and np.all(np.isin(t, seq.imu.t_ns))
+    assert np.all(np.abs(np.diff(t) - 50_000_000) < 1_000)
+    off = generate_replay(ReplayConfig(source=str(euroc_micro), duration_s=0.5, cam_offset_ms=2.5),
+                          tmp_path / "off", progress=False)
+    t_off = open_sequence("euroc", off).images.t_ns
+    assert np.array_equal(t_off, t[:len(t_off)] + 2_500_000)
+
+
+def test_replay_warp_truth(replay: Path):
+    seq = open_sequence("euroc", replay)
+    for k in (30, 120, 200):                                 # still, take-off, flight
+        assert _median_warp_error(seq, k, k) <= 3.0, k
+    assert _median_warp_error(seq, 200, 206) > 3.0           # a wrong pose does not warp
+
+
+def _run(*args: str) -> dict:
+    subprocess.run([sys.executable, "-m", "ldyno.cli", "run", "--quiet", *args], check=True, capture_output=True)
+    out = Path(args[args.index("--out") + 1])
+    return json.loads((out / "metrics.json").read_text())
+
+
+def test_vio_tracks_the_replayed_takeoff_without_groundtruth(replay: Path, tmp_path: Path):
+    """Default run (learned mask, init auto): a still start found in the IMU, no smoother reset, every frame
+    estimated, and centimetres where the IMU alone drifts by metres. The same run without the ground-truth
+    folder writes the same trajectory bytes."""
+    rec = _run("--dataset", "euroc", "--path", str(replay), "--out", str(tmp_path / "vio"))
+    imu = _run("--dataset", "euroc", "--path", str(replay), "--backend", "imu", "--out", str(tmp_path / "imu"))
+    print("replay 12 s: vio", rec["ate_rmse_m"], "imu", imu["ate_rmse_m"], rec["frames_without_visual_factor"])
+    assert rec["init"] == "still" and imu["init"] == "still"
+    assert rec["smoother_resets"] == 0
+    assert rec["frames"] == 241 and len((tmp_path / "vio/trajectory.tum").read_text().splitlines()) == 241
+    assert rec["ate_rmse_m"] < 0.10 and imu["ate_rmse_m"] > 1.0
+    assert rec["visual_factors"] > 100
+
+
+def test_run_output_does_not_depend_on_groundtruth_beside_the_data(euroc_micro: Path, tmp_path: Path):
+    """The shared slice with and without state_groundtruth_estimate0: the same trajectory bytes, a row per frame."""
+    import shutil
+    bare = tmp_path / "bare"
+    shutil.copytree(euroc_micro, bare, ignore=shutil.ignore_patterns("state_groundtruth_estimate0"))
+    args = ["--max-frames", "40"]
+    with_gt = _run("--dataset", "euroc", "--path", str(euroc_micro), "--out", str(tmp_path / "a"), *args)
+    without = _run("--dataset", "euroc", "--path", str(bare), "--out", str(tmp_path / "b"), *args)
+    a, b = (tmp_path / "a/trajectory.tum").read_bytes(), (tmp_path / "b/trajectory.tum").read_bytes()
+    assert a == b and len(a.splitlines()) == 40
+    assert with_gt["init"] == without["init"] == "still"
+    assert with_gt["ate_rmse_m"] is not None and without["ate_rmse_m"] is None
+
+
+def test_init_groundtruth_without_groundtruth_is_an_error(euroc_micro: Path, tmp_path: Path):
+    import shutil
+    bare = tmp_path / "bare"
+    shutil.copytree(euroc_micro / "mav0", bare / "mav0", ignore=shutil.ignore_patterns("state_groundtruth_estimate0"))
+    r = subprocess.run([sys.executable, "-m", "ldyno.cli", "run", "--quiet", "--dataset", "euroc", "--path", str(bare),
+                        "--init", "groundtruth", "--out", str(tmp_path / "o")], capture_output=True, text=True)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines()[-1].startswith("error: ") and "--init groundtruth needs" in r.stderr
