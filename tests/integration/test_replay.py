@@ -64,7 +64,7 @@ def test_replay_frames_sit_on_imu_samples_at_20_hz(replay: Path, euroc_micro: Pa
 def test_replay_warp_truth(replay: Path):
     seq = open_sequence("euroc", replay)
     for k in (30, 120, 200):                                 # still, take-off, flight
-        assert _median_warp_error(seq, k, k) <= 3.0, k
+        assert _median_warp_error(seq, k, k + 1) <= 3.0, k
     assert _median_warp_error(seq, 200, 206) > 3.0           # a wrong pose does not warp
 
 
@@ -83,7 +83,7 @@ def test_vio_tracks_the_replayed_takeoff_without_groundtruth(replay: Path, tmp_p
     print("replay 12 s: vio", rec["ate_rmse_m"], "imu", imu["ate_rmse_m"], rec["frames_without_visual_factor"])
     assert rec["init"] == "still" and imu["init"] == "still"
     assert rec["smoother_resets"] == 0
-    assert rec["frames"] == 241 and len((tmp_path / "vio/trajectory.tum").read_text().splitlines()) == 241
+    assert rec["frames"] == 241 and len((tmp_path / "vio/trajectory.tum").read_text().splitlines()) == 242
     assert rec["ate_rmse_m"] < 0.10 and imu["ate_rmse_m"] > 1.0
     assert rec["visual_factors"] > 100
 
@@ -97,7 +97,7 @@ def test_run_output_does_not_depend_on_groundtruth_beside_the_data(euroc_micro: 
     with_gt = _run("--dataset", "euroc", "--path", str(euroc_micro), "--out", str(tmp_path / "a"), *args)
     without = _run("--dataset", "euroc", "--path", str(bare), "--out", str(tmp_path / "b"), *args)
     a, b = (tmp_path / "a/trajectory.tum").read_bytes(), (tmp_path / "b/trajectory.tum").read_bytes()
-    assert a == b and len(a.splitlines()) == 40
+    assert a == b and len(a.splitlines()) == 41     # header + one row per frame
     assert with_gt["init"] == without["init"] == "still"
     assert with_gt["ate_rmse_m"] is not None and without["ate_rmse_m"] is None
 
