@@ -35,7 +35,8 @@ def still_duration_s(samples: ImuSamples, t_ns: int, window_s: float = 1.0, max_
 
     A sliding ``window_s`` window (steps of one block) is still when the standard deviations of the block means
     of gyro and accelerometer stay under ``STILL_GYRO_STD_RAD_S`` / ``STILL_ACCEL_STD_M_S2``; the still span is
-    the union of the still windows that follow each other from ``t_ns``, at most ``max_s``."""
+    the union of the still windows that follow each other from ``t_ns``, at most ``max_s``. When the IMU after
+    ``t_ns`` is shorter than ``window_s``, the window is all of it."""
     t = samples.t_ns
     block_ns = int(STILL_BLOCK_S * 1e9)
     n_blocks = int(round(max_s / STILL_BLOCK_S))
@@ -49,7 +50,9 @@ def still_duration_s(samples: ImuSamples, t_ns: int, window_s: float = 1.0, max_
         g.append(samples.gyro_rad_s[sl].mean(0))
         a.append(samples.accel_m_s2[sl].mean(0))
     g, a = np.asarray(g), np.asarray(a)
-    w = int(round(window_s / STILL_BLOCK_S))
+    if len(g) < 2:
+        return 0.0
+    w = min(int(round(window_s / STILL_BLOCK_S)), len(g))     # a sequence shorter than the window: all of it
     end = 0
     for i in range(0, len(g) - w + 1):
         if i > end:

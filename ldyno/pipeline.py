@@ -595,11 +595,14 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
     if cfg.init == "still":
         return still_start(samples, int(t0_ns), cfg.vio.still_s, estimate_gyro_bias=True), "still"
     still_s = still_duration_s(samples, int(t0_ns), window_s=cfg.vio.still_s, max_s=START_SEARCH_S)
-    if still_s < cfg.vio.still_s:
-        raise InputError(f"no still start in the IMU from the first frame used ({t0_ns}): the body moves within "
-                         f"{cfg.vio.still_s:g} s, and a moving start is not supported yet; start at a still frame "
-                         f"(--first-frame), or pass --init groundtruth to start from the true state "
-                         f"(an evaluation aid)", seq.path)
+    span_s = (int(samples.t_ns[-1]) - int(t0_ns)) * 1e-9
+    if span_s < 0.2:               # too little IMU to tell (a tiny sequence): take what there is as still
+        return still_start(samples, int(t0_ns), max(span_s, 0.0), estimate_gyro_bias=True), "still"
+    if still_s < min(cfg.vio.still_s, span_s) - 0.1 - 1e-9 or still_s == 0.0:
+        log.warning("%s: no still start in the IMU from the first frame used (%d): the body moves within %g s; "
+                    "starting as if still (level, at rest), which a moving start makes wrong: start at a still frame "
+                    "(--first-frame), or pass --init groundtruth (an evaluation aid)", seq.path, t0_ns, cfg.vio.still_s)
+        return still_start(samples, int(t0_ns), min(cfg.vio.still_s, span_s), estimate_gyro_bias=False), "still_assumed"
     return still_start(samples, int(t0_ns), still_s, estimate_gyro_bias=True), "still"
 
 

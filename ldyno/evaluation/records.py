@@ -24,9 +24,6 @@ METRICS_KEYS: tuple[str, ...] = (
     "dynamic_keypoint_ratio", "rot_err_median_deg", "reproj_error_px", "search_space_ratio",
     "frontend_ms_per_frame", "attention_ms_per_frame", "backend_ms_per_frame", "total_s",
     "tracking_failures",
-    # what the estimator did (DESIGN.md; null where it does not apply, e.g. the imu backend's visual figures)
-    "init", "visual_factors", "frames_without_visual_factor", "smoother_resets", "zero_velocity_updates",
-    "backend_ms_p99",
 )
 # Keys of what the estimator did (DESIGN.md, after the list above): every new record has them (None where
 # unknown), but a record written before they existed is still valid without them.

@@ -26,8 +26,8 @@ def runs(synth_short: Path, tmp_path_factory) -> dict[str, dict]:
     base = tmp_path_factory.mktemp("runs")
     for mask, backend in (("none", "vio"), ("random", "vio"), ("oracle", "vio"), ("none", "imu")):
         d = base / f"{mask}_{backend}"
-        rc = main(["run", "--dataset", "synthetic", "--path", str(synth_short), "--mask", mask,
-                   "--backend", backend, "--out", str(d), "--quiet"])
+        rc = main(["run", "--dataset", "synthetic", "--path", str(synth_short), "--mask", mask,   # these check
+                   "--backend", backend, "--init", "groundtruth", "--out", str(d), "--quiet"])  # from a known start
         assert rc == 0
         out[f"{mask}_{backend}"] = {"dir": d, "metrics": json.loads((d / "metrics.json").read_text())}
     return out
@@ -80,7 +80,7 @@ def test_vio_beats_imu_only_on_real_euroc(euroc_micro, tmp_path, capsys):
     for backend in ("vio", "imu"):
         out = tmp_path / backend
         rc, _, _ = _run(capsys, "run", "--dataset", "euroc", "--path", str(euroc_micro), "--mask", "none",
-                        "--backend", backend, "--out", str(out), "--quiet")
+                        "--backend", backend, "--init", "groundtruth", "--out", str(out), "--quiet")
         assert rc == 0
         drift[backend] = ate_files(out / "groundtruth.tum", out / "trajectory.tum", align="none")["rmse"]
     assert 0.2 < drift["imu"] < 0.35          # ~0.27 m: the figure measured independently (shared/data/README.md)
@@ -137,7 +137,7 @@ def test_yaml_config_maps_onto_run_config_and_unknown_keys_fail(synth_short, tmp
 def test_still_segment_is_scored_without_alignment(synth_short, tmp_path, capsys):
     # the first 10 frames are the still start: no SE(3) alignment exists, the APE is taken from the common start
     out = tmp_path / "still"
-    rc, _, _ = _run(capsys, "run", "--dataset", "synthetic", "--path", str(synth_short), "--mask", "none",
+    rc, _, _ = _run(capsys, "run", "--dataset", "synthetic", "--path", str(synth_short), "--init", "groundtruth", "--mask", "none",
                     "--max-frames", "8", "--out", str(out), "--quiet")
     assert rc == 0
     rec = json.loads((out / "metrics.json").read_text())
