@@ -118,28 +118,36 @@ DISTORTION_MODELS = {  # sensor.yaml spelling → CameraModel.distortion_model
 }
 
 
+def camera_intrinsics(data: dict, path: Path, *, where: str = "", coeffs_key: str = "distortion_coefficients",
+                      model_names: str = "radial-tangential, equidistant or none"):
+    """(width, height, K 3×3, distortion model, coefficients (4,)) of a camera section: ``camera_model`` (pinhole
+    only), ``intrinsics`` [fu, fv, cu, cv], ``resolution`` [w, h], ``distortion_model`` and ``coeffs_key``.
+    ``where`` prefixes the error messages (e.g. ``"cam0: "``); ``model_names`` lists the accepted models there."""
+    camera_model = str(data.get("camera_model", "pinhole")).lower()
+    if camera_model != "pinhole":
+        raise InputError(f"{where}unsupported camera_model '{camera_model}' (only pinhole)", path)
+    fx, fy, cx, cy = _numbers(data, "intrinsics", path, 4)
+    if fx <= 0 or fy <= 0:
+        raise InputError(f"{where}'intrinsics' focal lengths must be positive, got fu={fx}, fv={fy}", path)
+    res = _numbers(data, "resolution", path, 2)
+    if np.any(res != np.round(res)) or np.any(res < 1):
+        raise InputError(f"{where}'resolution' must be two positive integers, got {data['resolution']!r}", path)
+    raw_model = str(data.get("distortion_model", "none")).lower()
+    model = DISTORTION_MODELS.get(raw_model)
+    if model is None:
+        raise InputError(f"{where}unsupported distortion_model '{raw_model}' ({model_names})", path)
+    dist = np.zeros(4) if model == "none" else _numbers(data, coeffs_key, path, 4)
+    K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
+    return int(res[0]), int(res[1]), K, model, dist
+
+
 def read_camera_yaml(path: Path) -> CameraModel:
     """cam0 ``sensor.yaml`` → :class:`CameraModel`: ``T_BS`` (= ``T_body_cam``), ``rate_hz``,
     ``resolution`` [w, h], ``camera_model`` (pinhole only), ``intrinsics`` [fu, fv, cu, cv],
     ``distortion_model`` (radial-tangential k1 k2 p1 p2 | equidistant k1..k4 | none) and
     ``distortion_coefficients``."""
     data = read_sensor_yaml(path)
-    camera_model = str(data.get("camera_model", "pinhole")).lower()
-    if camera_model != "pinhole":
-        raise InputError(f"unsupported camera_model '{camera_model}' (only pinhole)", path)
-    fx, fy, cx, cy = _numbers(data, "intrinsics", path, 4)
-    if fx <= 0 or fy <= 0:
-        raise InputError(f"'intrinsics' focal lengths must be positive, got fu={fx}, fv={fy}", path)
-    res = _numbers(data, "resolution", path, 2)
-    if np.any(res != np.round(res)) or np.any(res < 1):
-        raise InputError(f"'resolution' must be two positive integers, got {data['resolution']!r}", path)
-    width, height = int(res[0]), int(res[1])
-    raw_model = str(data.get("distortion_model", "none")).lower()
-    model = DISTORTION_MODELS.get(raw_model)
-    if model is None:
-        raise InputError(f"unsupported distortion_model '{raw_model}' (radial-tangential, equidistant or none)", path)
-    dist = np.zeros(4) if model == "none" else _numbers(data, "distortion_coefficients", path, 4)
-    K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
+    width, height, K, model, dist = camera_intrinsics(data, path)
     T = check_rigid(_matrix(data, "T_BS", path), "T_BS", path)
     return CameraModel(width=width, height=height, K=K, distortion_model=model, distortion=dist,
                        T_body_cam=T, rate_hz=_number(data, "rate_hz", path, positive=True))

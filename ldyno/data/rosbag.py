@@ -49,7 +49,7 @@ import cv2
 import numpy as np
 import yaml
 
-from ldyno.data.euroc import (DISTORTION_MODELS, _matrix, _number, _numbers, check_imu_gaps, check_rigid,
+from ldyno.data.euroc import (_matrix, _number, camera_intrinsics, check_imu_gaps, check_rigid,
                               read_text)
 from ldyno.data.sequence import (CameraModel, GroundTruth, ImageStream, ImuData, ImuNoise, Sequence,
                                  _imdecode_quiet)
@@ -136,20 +136,8 @@ def read_kalibr_camchain(path: str | Path) -> KalibrCamera:
     cam = doc.get("cam0")
     if not isinstance(cam, dict):
         raise InputError("no 'cam0' section (expected Kalibr's camchain-imucam.yaml)", path)
-    model = str(cam.get("camera_model", "pinhole")).lower()
-    if model != "pinhole":
-        raise InputError(f"cam0: unsupported camera_model '{model}' (only pinhole)", path)
-    fx, fy, cx, cy = _numbers(cam, "intrinsics", path, 4)
-    if fx <= 0 or fy <= 0:
-        raise InputError(f"cam0: 'intrinsics' focal lengths must be positive, got fu={fx}, fv={fy}", path)
-    res = _numbers(cam, "resolution", path, 2)
-    if np.any(res != np.round(res)) or np.any(res < 1):
-        raise InputError(f"cam0: 'resolution' must be two positive integers, got {cam['resolution']!r}", path)
-    raw_model = str(cam.get("distortion_model", "none")).lower()
-    dist_model = DISTORTION_MODELS.get(raw_model)
-    if dist_model is None:
-        raise InputError(f"cam0: unsupported distortion_model '{raw_model}' (radtan, equidistant or none)", path)
-    dist = np.zeros(4) if dist_model == "none" else _numbers(cam, "distortion_coeffs", path, 4)
+    width, height, K, dist_model, dist = camera_intrinsics(cam, path, where="cam0: ", coeffs_key="distortion_coeffs",
+                                                           model_names="radtan, equidistant or none")
     if "T_cam_imu" not in cam:
         raise InputError("cam0: missing 'T_cam_imu' (a camchain-imucam.yaml from kalibr_calibrate_imu_camera "
                          "has it; a camera-only camchain.yaml does not)", path)
@@ -158,8 +146,7 @@ def read_kalibr_camchain(path: str | Path) -> KalibrCamera:
     if isinstance(shift, bool) or not isinstance(shift, (int, float)) or not math.isfinite(shift):
         raise InputError(f"cam0: 'timeshift_cam_imu' is not a number of seconds: {shift!r}", path)
     topic = cam.get("rostopic")
-    return KalibrCamera(width=int(res[0]), height=int(res[1]), K=np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]]),
-                        distortion_model=dist_model, distortion=dist, T_body_cam=np.linalg.inv(T_cam_imu),
+    return KalibrCamera(width=width, height=height, K=K, distortion_model=dist_model, distortion=dist, T_body_cam=np.linalg.inv(T_cam_imu),
                         cam_imu_offset_ns=int(round(float(shift) * 1e9)),
                         rostopic=str(topic) if topic else None)
 
