@@ -156,8 +156,6 @@ class TrackObservations:
 
     track_id: np.ndarray               # (M,) int64 track ids (a track = one scene point followed across frames)
     xy_norm: np.ndarray                # (M,2) observations in the frame being added
-    prev_track_id: np.ndarray | None = None   # (P,) ids of tracks that start in the previous frame …
-    prev_xy_norm: np.ndarray | None = None    # (P,2) … and their observations there
 
 
 class VioSmoother:
@@ -172,9 +170,9 @@ class VioSmoother:
             gtsam.noiseModel.mEstimator.Huber.Create(config.landmark_huber_k),
             gtsam.noiseModel.Isotropic.Sigma(2, config.pixel_sigma_px / self._focal_px))
         self._tracks: dict[int, list] = {}    # track id → [(state number, xy_norm (2,))] not yet in the graph
-        self._lm: dict[int, tuple] = {}       # track id → (landmark number, last observed state number)
+        self._lm: dict[int, tuple] = {}       # track id → (landmark number, time (s) it was last observed)
         self._n_lm = 0
-        self._lm_point: dict[int, np.ndarray] = {}   # landmark number → its position when it was created / updated
+        self._lm_point: dict[int, np.ndarray] = {}   # landmark number → its estimate, cached within one frame
         self.landmark_factors = 0             # reprojection factors added
         self.landmarks_created = 0
         self.noise = noise
@@ -203,14 +201,12 @@ class VioSmoother:
         self._t0_ns = 0                       # time origin of the smoother's float timestamps
         self._last: tuple | None = None       # latest (NavState, bias) estimate of the newest state
         self.tracking_failures = 0            # frames added without a visual factor (any reason)
-        self.visual_frames = 0                # frames added with at least one visual factor
         self.no_visual: dict[str, int] = {}   # frames without a visual factor, by reason (low_parallax,
                                               #   too_few_inliers, gated, no_result)
         self._reason = "no_result"
         self.gated_out = 0                    # of those, two-view results rejected by the IMU gate
         self.resets = 0                       # numerical failures of the smoother (window restarted)
         self.zupts = 0                        # frames that received a zero-velocity update
-        self.windows = 1                      # windowed smoother: iSAM2 windows so far
         self._window_t0 = 0.0                 # start time (s) of the current window
         self._newest: dict[int, tuple] = {}   # state number → its value right after it was added
         self.frame_ms: list[float] = []       # wall time of each add_frame, ms
@@ -309,8 +305,6 @@ class VioSmoother:
         if factor is None and n_lm == 0:
             self.tracking_failures += 1
             self.no_visual[self._reason] = self.no_visual.get(self._reason, 0) + 1
-        else:
-            self.visual_frames += 1
         if stationary and np.linalg.norm(x_pred.velocity()) < self.config.zupt_max_speed_m_s:
             graph.add(gtsam.PriorFactorVector(V(k), np.zeros(3),
                                               gtsam.noiseModel.Isotropic.Sigma(3, self.config.zupt_sigma_m_s)))
@@ -343,6 +337,11 @@ class VioSmoother:
                       self._smoother.getFactors().error(self._smoother.calculateEstimate()))
 
     # ------------------------------------------------------------------------------------ output
+    @property
+    def visual_frames(self) -> int:
+        """Frames added with at least one visual factor (every added frame is this or a tracking failure)."""
+        return max(len(self._t) - 1, 0) - self.tracking_failures
+
     def estimate(self) -> NavStateArrays:
         """All states so far: smoothed values inside the window, last smoothed values before it."""
         n = len(self._t)
@@ -460,7 +459,7 @@ class VioSmoother:
                 stamps[L(lm)] = ts
                 added += 1
                 continue
-            tr = [o for o in self._tracks.get(tid, []) if o[0] >= self._oldest and o[0] not in self._done]
+            tr = [o for o in self._tracks.get(tid, []) if o[0] >= self._oldest]   # states still in the window
             tr.append((k, xy))
             self._tracks[tid] = tr
         # new landmarks from the longest tracks with enough observations (capped)
@@ -534,36 +533,15 @@ class VioSmoother:
         as priors with their marginal covariances (cross-correlations are dropped); earlier states keep their
         last smoothed values."""
         sm = self._smoother
-        cov = {key: sm.marginalCovariance(key) for key in (X(k), V(k), B(k))}
-        lms = {lm: (sm.calculateEstimatePoint3(L(lm)), sm.marginalCovariance(L(lm))) for lm, _ in self._lm.values()}
-        for i in range(self._oldest, k):
-            if i not in self._done:
-                nv, bi = self._read(i)
-                self._done[i] = (nv.pose().matrix(), nv.velocity(), bi.gyroscope(), bi.accelerometer())
-        self._oldest = k
-        self._smoother = self._new_smoother()
-        self._window_t0 = ts
-        self.windows += 1
-        for tid in list(self._tracks):
-            self._tracks[tid] = [o for o in self._tracks[tid] if o[0] >= k]
 
         def gauss(c):
             c = 0.5 * (c + c.T)
             return gtsam.noiseModel.Gaussian.Covariance(c + np.eye(len(c)) * 1e-12 * max(np.trace(c), 1e-12))
-        graph = gtsam.NonlinearFactorGraph()
-        values = gtsam.Values()
-        graph.add(gtsam.PriorFactorPose3(X(k), nav.pose(), gauss(cov[X(k)])))
-        graph.add(gtsam.PriorFactorVector(V(k), nav.velocity(), gauss(cov[V(k)])))
-        graph.add(gtsam.PriorFactorConstantBias(B(k), b, gauss(cov[B(k)])))
-        graph.add(gtsam.BetweenFactorPose3(X(k), C(k), self._T_bc, self._link_noise))
-        values.insert(X(k), nav.pose())
-        values.insert(V(k), nav.velocity())
-        values.insert(B(k), b)
-        values.insert(C(k), nav.pose().compose(self._T_bc))
-        for lm, (p, c) in lms.items():
-            graph.add(gtsam.PriorFactorPoint3(L(lm), p, gauss(c)))
-            values.insert(L(lm), p)
-        self._smoother.update(graph, values, {})
+        noises = tuple(gauss(sm.marginalCovariance(key)) for key in (X(k), V(k), B(k)))
+        lms = [(lm, sm.calculateEstimatePoint3(L(lm)), gauss(sm.marginalCovariance(L(lm)))) for lm, _ in self._lm.values()]
+        for tid in list(self._tracks):
+            self._tracks[tid] = [o for o in self._tracks[tid] if o[0] >= k]
+        self._start_window(k, ts, nav, b, noises, lms)
 
     def _reset(self, k: int, x_pred: gtsam.NavState, b_prev, ts: float, exc: Exception):
         """Restart the smoother at state ``k`` (IMU prediction, reset priors) after a numerical failure.
@@ -572,33 +550,45 @@ class VioSmoother:
         self.resets += 1
         log.warning("vio: smoother failed at frame %d (%s); restarting the window from the IMU prediction",
                     k, str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__)
+        self._lm.clear()
+        self._tracks.clear()
+        sig = np.array([cfg.reset_rot_sigma_rad] * 3 + [cfg.reset_pos_sigma_m] * 3)
+        bsig = np.array([cfg.init_accel_bias_sigma] * 3 + [cfg.init_gyro_bias_sigma] * 3)
+        self._start_window(k, ts, x_pred, b_prev, (gtsam.noiseModel.Diagonal.Sigmas(sig),
+                                                   gtsam.noiseModel.Isotropic.Sigma(3, cfg.reset_vel_sigma_m_s),
+                                                   gtsam.noiseModel.Diagonal.Sigmas(bsig)))
+        return self._read(k)
+
+    def _start_window(self, k: int, ts: float, nav: gtsam.NavState, b, noises: tuple, landmarks=()) -> None:
+        """A new smoother whose first state is ``k`` (priors on pose, velocity and bias with ``noises``, and on each
+        ``(landmark number, position, noise)`` of ``landmarks``); states before ``k`` keep their last value (their
+        value when newest where the old smoother cannot give one)."""
         for i in range(self._oldest, k):
             if i not in self._done:
                 try:
-                    nav, b = self._read(i)
-                    self._done[i] = (nav.pose().matrix(), nav.velocity(), b.gyroscope(), b.accelerometer())
+                    nv, bi = self._read(i)
+                    self._done[i] = (nv.pose().matrix(), nv.velocity(), bi.gyroscope(), bi.accelerometer())
                 except RuntimeError:
                     self._done[i] = self._newest[i]
         self._oldest = k
         self._smoother = self._new_smoother()
         self._window_t0 = ts
-        self._lm.clear()
-        self._tracks.clear()
         graph = gtsam.NonlinearFactorGraph()
-        sig = np.array([cfg.reset_rot_sigma_rad] * 3 + [cfg.reset_pos_sigma_m] * 3)
-        graph.add(gtsam.PriorFactorPose3(X(k), x_pred.pose(), gtsam.noiseModel.Diagonal.Sigmas(sig)))
-        graph.add(gtsam.PriorFactorVector(V(k), x_pred.velocity(),
-                                          gtsam.noiseModel.Isotropic.Sigma(3, cfg.reset_vel_sigma_m_s)))
-        bsig = np.array([cfg.init_accel_bias_sigma] * 3 + [cfg.init_gyro_bias_sigma] * 3)
-        graph.add(gtsam.PriorFactorConstantBias(B(k), b_prev, gtsam.noiseModel.Diagonal.Sigmas(bsig)))
-        graph.add(gtsam.BetweenFactorPose3(X(k), C(k), self._T_bc, self._link_noise))
         values = gtsam.Values()
-        values.insert(X(k), x_pred.pose())
-        values.insert(V(k), x_pred.velocity())
-        values.insert(B(k), b_prev)
-        values.insert(C(k), x_pred.pose().compose(self._T_bc))
-        self._smoother.update(graph, values, {X(k): ts, V(k): ts, B(k): ts, C(k): ts})
-        return self._read(k)
+        graph.add(gtsam.PriorFactorPose3(X(k), nav.pose(), noises[0]))
+        graph.add(gtsam.PriorFactorVector(V(k), nav.velocity(), noises[1]))
+        graph.add(gtsam.PriorFactorConstantBias(B(k), b, noises[2]))
+        graph.add(gtsam.BetweenFactorPose3(X(k), C(k), self._T_bc, self._link_noise))
+        values.insert(X(k), nav.pose())
+        values.insert(V(k), nav.velocity())
+        values.insert(B(k), b)
+        values.insert(C(k), nav.pose().compose(self._T_bc))
+        stamps = {X(k): ts, V(k): ts, B(k): ts, C(k): ts}
+        for lm, point, noise in landmarks:
+            graph.add(gtsam.PriorFactorPoint3(L(lm), point, noise))
+            values.insert(L(lm), point)
+            stamps[L(lm)] = ts
+        self._smoother.update(graph, values, stamps)
 
     def _read(self, i: int) -> tuple[gtsam.NavState, gtsam.imuBias.ConstantBias]:
         sm = self._smoother

@@ -446,8 +446,8 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
             else:
                 tf = time.perf_counter()
                 c, kf_parallax, reason = keyframe_constraint(feat, t, (kp0, kp1, tv), j)
-                obs, track_ids = tracker.update(feat, m if tv is not None else None,
-                                                tv.inlier_mask if tv is not None else None)
+                obs = tracker.update(feat, m if tv is not None else None,
+                                     tv.inlier_mask if tv is not None else None)
                 front_ms[-1] += (time.perf_counter() - tf) * 1e3   # keyframe matching is frontend work
                 t0 += time.perf_counter() - tf
                 stationary = j - kf[2] >= cfg.zupt_min_frames and kf_parallax < cfg.zupt_parallax_px
@@ -541,16 +541,14 @@ class _Tracks:
     def __init__(self, undistort):
         self.undistort = undistort
         self.ids = np.zeros(0, np.int64)   # track id of each keypoint of the previous frame (-1: none)
-        self.prev = None
         self.next_id = 0
 
     def first(self, feat) -> None:
         self.ids = np.full(len(feat), -1, np.int64)
-        self.prev = feat
 
     def update(self, feat, matches, inlier_mask):
         """Tracks into ``feat`` from the previous frame via ``matches`` (K,2) and their ``inlier_mask`` (K,) (None:
-        every track ends); returns (TrackObservations or None, ids of ``feat``'s keypoints)."""
+        every track ends); returns this frame's TrackObservations (None without matches)."""
         from backend.vio import TrackObservations
         ids = np.full(len(feat), -1, np.int64)
         obs = None
@@ -561,11 +559,9 @@ class _Tracks:
             self.ids[a[new]] = self.next_id + np.arange(int(new.sum()))
             self.next_id += int(new.sum())
             ids[b] = self.ids[a]
-            obs = TrackObservations(track_id=ids[b], xy_norm=self.undistort(feat.keypoints_px[b]),
-                                    prev_track_id=self.ids[a[new]],
-                                    prev_xy_norm=self.undistort(self.prev.keypoints_px[a[new]]))
-        self.ids, self.prev = ids, feat
-        return obs, ids
+            obs = TrackObservations(track_id=ids[b], xy_norm=self.undistort(feat.keypoints_px[b]))
+        self.ids = ids
+        return obs
 
 
 START_SEARCH_S = 10.0   # init auto: how far into the sequence the still start is looked for (IMU only)
@@ -574,16 +570,17 @@ START_SEARCH_S = 10.0   # init auto: how far into the sequence the still start i
 def frame_times_imu(t_cam_ns: np.ndarray, cfg: RunConfig, seq: Sequence) -> np.ndarray:
     """Frame times on the IMU clock (``t_cam + offset``; the config's offset, else the data's): the times of the
     estimate's states."""
-    off = cfg.cam_imu_offset_ns if cfg.cam_imu_offset_ns is not None else int(getattr(seq, "cam_imu_offset_ns", 0))
+    off = cfg.cam_imu_offset_ns if cfg.cam_imu_offset_ns is not None else seq.cam_imu_offset_ns
     return np.asarray(t_cam_ns, dtype=np.int64) + int(off)
 
 
 def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
     """(first state at ``t0_ns``, the init actually used) as ``cfg.init`` says.
 
-    ``auto``: the robot's own sensors: the IMU must show a still start from ``t0_ns`` of at least ``vio.still_s``
+    ``auto``: the robot's own sensors: a still start from ``t0_ns`` found in the IMU
     (:func:`backend.imu_only.still_duration_s`); gravity and the gyroscope bias come from the whole still span
-    (up to ``START_SEARCH_S``). ``still``: the first ``vio.still_s`` seconds are taken as still, whatever the IMU
+    (up to ``START_SEARCH_S``). Without one (a moving start) it warns and starts as if still (``still_assumed``);
+    a sequence with under 0.2 s of IMU is taken as still. ``still``: the first ``vio.still_s`` seconds are taken as still, whatever the IMU
     says. ``groundtruth``: the true state (an evaluation aid; needs ground truth)."""
     from backend.imu_only import still_duration_s, still_start
     if cfg.init == "groundtruth":
@@ -608,8 +605,8 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
 
 def _run_imu_only(seq: Sequence, cfg: RunConfig, t_start: float) -> RunResult:
     """IMU-only dead reckoning (factor graph) at the camera (or ground-truth) timestamps."""
-    from backend.imu_only import imu_only_trajectory, still_start
-    from ldyno.proxies import groundtruth_states, imu_noise_of, imu_samples_of
+    from backend.imu_only import imu_only_trajectory
+    from ldyno.proxies import imu_noise_of, imu_samples_of
     samples = imu_samples_of(seq)
     if seq.images is not None:
         t_frames = frame_times_imu(seq.images.t_ns, cfg, seq)[cfg.first_frame:]

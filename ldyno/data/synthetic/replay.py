@@ -257,11 +257,6 @@ def transform_groundtruth(gt: GroundTruth, T_room_src: np.ndarray) -> GroundTrut
                        gyro_bias=gt.gyro_bias.copy(), accel_bias=gt.accel_bias.copy())
 
 
-def _source_camera(seq: Sequence) -> CameraModel:
-    cam = seq.camera if seq.camera is not None else synth_camera(SynthConfig())
-    return cam
-
-
 def plan_replay(cfg: ReplayConfig) -> tuple[Sequence, ReplayMotion, FlightFit, Scene]:
     """Read the source, choose the frame times, fit the flight into the room (nothing rendered)."""
     from ldyno.data.euroc import read_euroc
@@ -270,8 +265,8 @@ def plan_replay(cfg: ReplayConfig) -> tuple[Sequence, ReplayMotion, FlightFit, S
         raise InputError("--replay needs mav0/state_groundtruth_estimate0/data.csv (the flight to render along)",
                          cfg.source)
     gt = seq.groundtruth
-    cam = _source_camera(seq)
-    cam = dataclasses.replace(cam, rate_hz=cfg.cam_rate_hz)
+    cam = dataclasses.replace(seq.camera if seq.camera is not None else synth_camera(SynthConfig()),
+                              rate_hz=cfg.cam_rate_hz)
     t_cam = frame_times(seq.imu.t_ns, gt.t_ns, cfg.cam_rate_hz, seq.imu.rate_hz, cfg.cam_offset_ms, cfg.duration_s)
     if len(t_cam) < 2:
         raise InputError("the IMU and ground truth overlap for fewer than two frames", cfg.source)
@@ -287,7 +282,7 @@ def generate_replay(cfg: ReplayConfig, out: str | Path, force: bool = False, pro
     """Render the replay into ``out`` (refused if non-empty unless ``force``); returns ``out``."""
     from tqdm import tqdm
 
-    from ldyno.data.euroc import image_name, write_camera_yaml, write_groundtruth_csv
+    from ldyno.data.euroc import CAM_HEADER, image_name, write_camera_yaml, write_groundtruth_csv
     from ldyno.data.synthetic.render import Renderer, encode_frame
     from ldyno.outdir import atomic_dir, check_out_dir
     out = check_out_dir(out, force)
@@ -315,7 +310,7 @@ def generate_replay(cfg: ReplayConfig, out: str | Path, force: bool = False, pro
         for sub in ("data", "depth", "dynamic_mask"):
             (cam_dir / sub).mkdir(parents=True)
         write_camera_yaml(cam_dir / "sensor.yaml", motion.camera)
-        (cam_dir / "data.csv").write_text("\n".join(["#timestamp [ns],filename"] + [
+        (cam_dir / "data.csv").write_text("\n".join([CAM_HEADER] + [
             f"{int(t)},{image_name(int(t))}" for t in motion.cam_t_ns]) + "\n")
         for i in tqdm(range(len(renderer)), desc="synth: rendering replay", unit="frame", disable=not progress,
                       leave=False):
