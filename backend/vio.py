@@ -538,7 +538,8 @@ class VioSmoother:
             c = 0.5 * (c + c.T)
             return gtsam.noiseModel.Gaussian.Covariance(c + np.eye(len(c)) * 1e-12 * max(np.trace(c), 1e-12))
         noises = tuple(gauss(sm.marginalCovariance(key)) for key in (X(k), V(k), B(k)))
-        lms = [(lm, sm.calculateEstimatePoint3(L(lm)), gauss(sm.marginalCovariance(L(lm)))) for lm, _ in self._lm.values()]
+        lms = [(lm, sm.calculateEstimatePoint3(L(lm)), gauss(sm.marginalCovariance(L(lm))))
+               for lm, _ in self._lm.values()]
         for tid in list(self._tracks):
             self._tracks[tid] = [o for o in self._tracks[tid] if o[0] >= k]
         self._start_window(k, ts, nav, b, noises, lms)

@@ -380,95 +380,97 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
     skipped: list[int] = []        # loop positions of frames that did not decode (skipped; the IMU bridges them)
     prev_k = None
     mask_stream = masks.ahead(frames, idx, detector.detect)   # mask + detection one frame ahead
-    for j, k in enumerate(idx):
-        t = int(t_frames[j])
-        ahead = next(mask_stream)
-        if ahead is None:          # did not decode (not --strict): no pose for it, the IMU spans the gap
-            skipped.append(j)
-            log.warning("%s; frame %d (t=%d ns) skipped: no pose there, the IMU is integrated across the gap "
-                        "(--strict makes this an error)", frames.skipped[int(k)], int(k), t)
-            bar.update(1)
-            continue
-        mask, scores, cells, a_ms, feat, det_ms = ahead
-        att_ms.append(a_ms)
-        if scores is not None:
-            scores_all.append(scores)
-        if cells is not None:
-            cells_all.append(cells)
-        kept_ratios.append(1.0 if mask is None else float(np.count_nonzero(mask)) / mask.size)
+    try:
+        for j, k in enumerate(idx):
+            t = int(t_frames[j])
+            ahead = next(mask_stream)
+            if ahead is None:          # did not decode (not --strict): no pose for it, the IMU spans the gap
+                skipped.append(j)
+                log.warning("%s; frame %d (t=%d ns) skipped: no pose there, the IMU is integrated across the gap "
+                            "(--strict makes this an error)", frames.skipped[int(k)], int(k), t)
+                bar.update(1)
+                continue
+            mask, scores, cells, a_ms, feat, det_ms = ahead
+            att_ms.append(a_ms)
+            if scores is not None:
+                scores_all.append(scores)
+            if cells is not None:
+                cells_all.append(cells)
+            kept_ratios.append(1.0 if mask is None else float(np.count_nonzero(mask)) / mask.size)
 
-        t0 = time.perf_counter() - det_ms / 1e3      # frontend time = detection (done ahead) + what follows
-        tv = None
-        pair: dict[str, Any] = {}
-        if prev_feat is not None:
-            m, dist, kp0, kp1, tv = pair_geometry(prev_feat, feat)
-            front_ms.append((time.perf_counter() - t0) * 1e3)
-            pair = {"t0_ns": prev_t, "t1_ns": t, "matches": int(len(m))}
-            T_gt = (np.linalg.inv(gt_T_cam[prev_t]) @ gt_T_cam[t]
-                    if prev_t in gt_T_cam and t in gt_T_cam else None)   # ground-truth T_cam0_cam1
-            if tv is not None:
-                pair.update(inliers=tv.n_inliers, outliers=tv.n_outliers)
-                if T_gt is not None:
-                    pair["rot_err_deg"] = geometry.rotation_angle_deg(tv.R_cam0_cam1.T @ T_gt[:3, :3])
-            if len(m) and images.has_depth and T_gt is not None:
-                lab = labels.true_inlier_labels(kp0, kp1, frames.load_depth_m(prev_k), T_gt, cam.K,
-                                                cam.distortion, cam.distortion_model,
-                                                threshold_px=cfg.label_threshold_px)
-                ratio = labels.true_outlier_ratio(lab)
-                if ratio is not None:
-                    pair["true_outlier_ratio"] = ratio
-            order = np.argsort(dist, kind="stable")      # the paper: matches sorted by descriptor distance
-            rep = reprojection.homography_reprojection_error(prev_feat.keypoints_px, feat.keypoints_px, m[order])
-            if rep is not None:
-                pair["reproj_error_px"] = rep
-            per_pair.append(pair)
-        else:
-            front_ms.append((time.perf_counter() - t0) * 1e3)
-        if images.has_dynamic_mask and len(feat):
-            dyn_ratios.append(labels.dynamic_keypoint_ratio(feat.keypoints_px, frames.load_dynamic_mask(int(k))))
-
-        t0 = time.perf_counter()
-        kf_parallax = None             # vio: this frame's parallax to the keyframe
-        if vio is not None:
-            # the IMU up to the first sample at or after t (the preintegration splits the interval that straddles
-            # t), and at the first frame over the still span the start state is found in
-            t_need = t if kf is not None else t + int(round(START_SEARCH_S * 1e9))
-            stop = min(int(np.searchsorted(samples.t_ns, t_need, side="left")) + 1, len(samples.t_ns))
-            if stop > imu_cursor:
-                vio.add_imu(samples.t_ns[imu_cursor:stop], samples.gyro_rad_s[imu_cursor:stop],
-                            samples.accel_m_s2[imu_cursor:stop])
-                imu_cursor = stop
-            if kf is None:         # the first decoded frame
-                tracker.first(feat)
-                start, init_used = start_state(seq, cfg, samples, t)
-                vio.initialize(start.t_ns, start.T_world_body, start.v_world, start.gyro_bias, start.accel_bias)
-                kf = (t, feat, j)
+            t0 = time.perf_counter() - det_ms / 1e3      # frontend time = detection (done ahead) + what follows
+            tv = None
+            pair: dict[str, Any] = {}
+            if prev_feat is not None:
+                m, dist, kp0, kp1, tv = pair_geometry(prev_feat, feat)
+                front_ms.append((time.perf_counter() - t0) * 1e3)
+                pair = {"t0_ns": prev_t, "t1_ns": t, "matches": int(len(m))}
+                T_gt = (np.linalg.inv(gt_T_cam[prev_t]) @ gt_T_cam[t]
+                        if prev_t in gt_T_cam and t in gt_T_cam else None)   # ground-truth T_cam0_cam1
+                if tv is not None:
+                    pair.update(inliers=tv.n_inliers, outliers=tv.n_outliers)
+                    if T_gt is not None:
+                        pair["rot_err_deg"] = geometry.rotation_angle_deg(tv.R_cam0_cam1.T @ T_gt[:3, :3])
+                if len(m) and images.has_depth and T_gt is not None:
+                    lab = labels.true_inlier_labels(kp0, kp1, frames.load_depth_m(prev_k), T_gt, cam.K,
+                                                    cam.distortion, cam.distortion_model,
+                                                    threshold_px=cfg.label_threshold_px)
+                    ratio = labels.true_outlier_ratio(lab)
+                    if ratio is not None:
+                        pair["true_outlier_ratio"] = ratio
+                order = np.argsort(dist, kind="stable")      # the paper: matches sorted by descriptor distance
+                rep = reprojection.homography_reprojection_error(prev_feat.keypoints_px, feat.keypoints_px, m[order])
+                if rep is not None:
+                    pair["reproj_error_px"] = rep
+                per_pair.append(pair)
             else:
-                tf = time.perf_counter()
-                c, kf_parallax, reason = keyframe_constraint(feat, t, (kp0, kp1, tv), j)
-                obs = tracker.update(feat, m if tv is not None else None,
-                                     tv.inlier_mask if tv is not None else None)
-                front_ms[-1] += (time.perf_counter() - tf) * 1e3   # keyframe matching is frontend work
-                t0 += time.perf_counter() - tf
-                stationary = j - kf[2] >= cfg.zupt_min_frames and kf_parallax < cfg.zupt_parallax_px
-                vio.add_frame(t, c, stationary=stationary, tracks=obs, no_view_reason=reason)
-                if kf_parallax > cfg.keyframe_parallax_px or j - kf[2] >= cfg.keyframe_max_frames:
+                front_ms.append((time.perf_counter() - t0) * 1e3)
+            if images.has_dynamic_mask and len(feat):
+                dyn_ratios.append(labels.dynamic_keypoint_ratio(feat.keypoints_px, frames.load_dynamic_mask(int(k))))
+
+            t0 = time.perf_counter()
+            kf_parallax = None             # vio: this frame's parallax to the keyframe
+            if vio is not None:
+                # the IMU up to the first sample at or after t (the preintegration splits the interval that straddles
+                # t), and at the first frame over the still span the start state is found in
+                t_need = t if kf is not None else t + int(round(START_SEARCH_S * 1e9))
+                stop = min(int(np.searchsorted(samples.t_ns, t_need, side="left")) + 1, len(samples.t_ns))
+                if stop > imu_cursor:
+                    vio.add_imu(samples.t_ns[imu_cursor:stop], samples.gyro_rad_s[imu_cursor:stop],
+                                samples.accel_m_s2[imu_cursor:stop])
+                    imu_cursor = stop
+                if kf is None:         # the first decoded frame
+                    tracker.first(feat)
+                    start, init_used = start_state(seq, cfg, samples, t)
+                    vio.initialize(start.t_ns, start.T_world_body, start.v_world, start.gyro_bias, start.accel_bias)
                     kf = (t, feat, j)
-        elif prev_feat is not None:
-            vo_results.append(tv)
-        back_ms.append((time.perf_counter() - t0) * 1e3)
-        if frames_log is not None:     # the smoother counts every frame added without a visual factor
-            fails = None if vio is None else int(vio.tracking_failures)
-            frames_log.append(FrameRecord(
-                index=int(k), t_ns=t, keypoints_px=feat.keypoints_px, inliers=pair.get("inliers"),
-                parallax_px=float(kf_parallax) if kf_parallax is not None and np.isfinite(kf_parallax) else None,
-                visual_factor=None if fails is None or j == 0 else fails == fails_before, backend_ms=back_ms[-1]))
-            fails_before = fails
-        prev_feat, prev_t, prev_k = feat, t, int(k)
-        bar.update(1)
-    bar.close()
-    mask_stream.close()
-    frames.close()
+                else:
+                    tf = time.perf_counter()
+                    c, kf_parallax, reason = keyframe_constraint(feat, t, (kp0, kp1, tv), j)
+                    obs = tracker.update(feat, m if tv is not None else None,
+                                         tv.inlier_mask if tv is not None else None)
+                    front_ms[-1] += (time.perf_counter() - tf) * 1e3   # keyframe matching is frontend work
+                    t0 += time.perf_counter() - tf
+                    stationary = j - kf[2] >= cfg.zupt_min_frames and kf_parallax < cfg.zupt_parallax_px
+                    vio.add_frame(t, c, stationary=stationary, tracks=obs, no_view_reason=reason)
+                    if kf_parallax > cfg.keyframe_parallax_px or j - kf[2] >= cfg.keyframe_max_frames:
+                        kf = (t, feat, j)
+            elif prev_feat is not None:
+                vo_results.append(tv)
+            back_ms.append((time.perf_counter() - t0) * 1e3)
+            if frames_log is not None:     # the smoother counts every frame added without a visual factor
+                fails = None if vio is None else int(vio.tracking_failures)
+                frames_log.append(FrameRecord(
+                    index=int(k), t_ns=t, keypoints_px=feat.keypoints_px, inliers=pair.get("inliers"),
+                    parallax_px=float(kf_parallax) if kf_parallax is not None and np.isfinite(kf_parallax) else None,
+                    visual_factor=None if fails is None or j == 0 else fails == fails_before, backend_ms=back_ms[-1]))
+                fails_before = fails
+            prev_feat, prev_t, prev_k = feat, t, int(k)
+            bar.update(1)
+    finally:                       # also when a frame raises: no bar left open, no decode thread left running
+        bar.close()
+        mask_stream.close()
+        frames.close()
     if len(idx) - len(skipped) < 2:
         first = frames.skipped[int(idx[skipped[0]])]
         raise InputError(f"only {len(idx) - len(skipped)} of {len(idx)} frames decode (need 2); "
@@ -580,8 +582,8 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
     ``auto``: the robot's own sensors: a still start from ``t0_ns`` found in the IMU
     (:func:`backend.imu_only.still_duration_s`); gravity and the gyroscope bias come from the whole still span
     (up to ``START_SEARCH_S``). Without one (a moving start) it warns and starts as if still (``still_assumed``);
-    a sequence with under 0.2 s of IMU is taken as still. ``still``: the first ``vio.still_s`` seconds are taken as still, whatever the IMU
-    says. ``groundtruth``: the true state (an evaluation aid; needs ground truth)."""
+    a sequence with under 0.2 s of IMU is taken as still. ``still``: the first ``vio.still_s`` seconds are taken
+    as still, whatever the IMU says. ``groundtruth``: the true state (an evaluation aid; needs ground truth)."""
     from backend.imu_only import still_duration_s, still_start
     if cfg.init == "groundtruth":
         if seq.groundtruth is None:

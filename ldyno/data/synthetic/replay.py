@@ -164,7 +164,8 @@ def _boxes_overlap(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.nda
     return bool(np.all(a[0] - gap < b[1]) and np.all(b[0] - gap < a[1]))
 
 
-def fit_flight(cam_positions_src: np.ndarray, scene: Scene, clearance_m: float, duration_s: float) -> tuple[FlightFit, Scene]:
+def fit_flight(cam_positions_src: np.ndarray, scene: Scene, clearance_m: float,
+               duration_s: float) -> tuple[FlightFit, Scene]:
     """Place the camera path (N,3, source world) in the room and clear the scene around it (see module doc)."""
     room_lo, room_hi = ROOM_MIN + WALL_MARGIN_M, ROOM_MAX - WALL_MARGIN_M
     best = None
