@@ -15,9 +15,12 @@ from ldyno.data import open_sequence
 from ldyno.data.euroc import read_sensor_yaml
 from ldyno.data.rosbag import write_bag
 from ldyno.evaluation.trajectories import read_tum
+from ldyno.pipeline import START_SEARCH_S
 
 N_FRAMES = 24      # frames in the bags (1.15 s of the hover: a few seconds per run)
 RUN_FRAMES = 20    # frames each `run` uses
+IMU_MARGIN_S = START_SEARCH_S   # IMU in the bags around the frames: as far past them as init auto looks for its
+                                # still start, so that the bags hold the same data the folder runs read
 
 
 def _kalibr_from_sensor_yaml(euroc, out):
@@ -43,9 +46,10 @@ def bags(euroc_micro, tmp_path_factory):
     out = tmp_path_factory.mktemp("bags")
     seq = open_sequence("euroc", euroc_micro)
     calib = _kalibr_from_sensor_yaml(euroc_micro, out)
-    ros1 = write_bag(seq, out / "V1_01.bag", storage="ros1", max_frames=N_FRAMES, receipt_delay_ns=2_000_000)
-    ros2 = write_bag(seq, out / "V1_01_ros2", storage="sqlite3", max_frames=N_FRAMES, encoding="bgr8")
-    mcap = write_bag(seq, out / "V1_01_mcap", storage="mcap", max_frames=N_FRAMES, encoding="png")
+    imu = {"imu_margin_s": IMU_MARGIN_S}
+    ros1 = write_bag(seq, out / "V1_01.bag", storage="ros1", max_frames=N_FRAMES, receipt_delay_ns=2_000_000, **imu)
+    ros2 = write_bag(seq, out / "V1_01_ros2", storage="sqlite3", max_frames=N_FRAMES, encoding="bgr8", **imu)
+    mcap = write_bag(seq, out / "V1_01_mcap", storage="mcap", max_frames=N_FRAMES, encoding="png", **imu)
     gt = euroc_micro / "mav0" / "state_groundtruth_estimate0" / "data.csv"
     return {"ros1": ros1, "sqlite3": ros2, "mcap": mcap, "calib": calib, "gt": gt, "seq": seq}
 
@@ -63,11 +67,7 @@ def _run(capsys, argv):
 
 
 def test_run_on_bags_gives_the_folder_trajectory(bags, euroc_micro, tmp_path, capsys):
-    # landmark factors off: Kalibr stores T_cam_imu, and its inverse differs from the folder's T_BS by 2e-16, which
-    # the landmark smoother amplifies to millimetres; this test checks the reader (same frames, IMU, stamps)
-    cfg = tmp_path / "no_landmarks.yaml"
-    cfg.write_text("vio:\n  landmarks: false\n")
-    common = ["--mask", "none", "--backend", "vio", "--max-frames", RUN_FRAMES, "--quiet", "--config", cfg]
+    common = ["--mask", "none", "--backend", "vio", "--max-frames", RUN_FRAMES, "--quiet"]
     _run(capsys, ["run", "--dataset", "euroc", "--path", euroc_micro, *common, "--out", tmp_path / "asl"])
     ref = read_tum(tmp_path / "asl" / "trajectory.tum")
     ref_metrics = json.loads((tmp_path / "asl" / "metrics.json").read_text())
@@ -78,18 +78,19 @@ def test_run_on_bags_gives_the_folder_trajectory(bags, euroc_micro, tmp_path, ca
         est = read_tum(out / "trajectory.tum")
         assert np.array_equal(est.t_ns, ref.t_ns), kind
         diff_m = np.abs(est.T_world_body[:, :3, 3] - ref.T_world_body[:, :3, 3]).max()
-        assert diff_m <= 1e-2, (kind, diff_m)   # was 1e-6 before the landmark VIO: see the note in the README
+        assert diff_m <= 1e-6, (kind, diff_m)
         m = json.loads((out / "metrics.json").read_text())
         for key in ("inliers_mean", "outliers_mean", "reproj_error_px", "rot_err_median_deg"):   # same pixels
             assert m[key] == pytest.approx(ref_metrics[key], rel=1e-9, abs=1e-12), (kind, key)
-        assert m["dataset"] == "rosbag" and m["ate_rmse_m"] == pytest.approx(ref_metrics["ate_rmse_m"], abs=1e-2)
+        assert m["dataset"] == "rosbag" and m["ate_rmse_m"] == pytest.approx(ref_metrics["ate_rmse_m"], abs=1e-6)
         cfg = yaml.safe_load((out / "config.yaml").read_text())
         assert cfg["rosbag"]["calib"] == str(bags["calib"][0])
 
 
 def test_info_lists_topics_counts_and_rates(bags, capsys):
     seq = bags["seq"]
-    t0, t1 = seq.images.t_ns[0] - 1_000_000_000, seq.images.t_ns[N_FRAMES - 1] + 1_000_000_000
+    margin_ns = int(IMU_MARGIN_S * 1e9)
+    t0, t1 = seq.images.t_ns[0] - margin_ns, seq.images.t_ns[N_FRAMES - 1] + margin_ns
     n_imu = int(np.count_nonzero((seq.imu.t_ns >= t0) & (seq.imu.t_ns <= t1)))
     for kind in ("ros1", "sqlite3"):
         info = json.loads(_run(capsys, ["info", *_bag_args(bags, kind), "--json"]))
