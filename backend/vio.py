@@ -34,6 +34,7 @@ Use::
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass
@@ -63,6 +64,9 @@ class VioConfig:
                                           #   "fixed_lag": GTSAM IncrementalFixedLagSmoother with lag_s (see module doc)
     lag_s: float = 2.0                    # fixed_lag: window of the smoother, seconds (isam2: unused)
     window_s: float = 8.0                 # windowed: length of one iSAM2 window, seconds
+    window_prior: str = "diagonal"           # windowed: what a new window starts from: "joint" (the old window
+                                          #   marginalised onto the newest state and live landmarks, correlations
+                                          #   kept) | "diagonal" (each variable's marginal covariance on its own)
     factorization: str = "QR"             # iSAM2 factorisation, "QR" (robust) or "CHOLESKY" (faster, can fail)
     rot_sigma_rad: float = 0.02           # two-view rotation sigma (per axis) at ref_inliers inliers
     dir_sigma_rad: float = 0.05           # two-view translation-direction sigma (per tangent axis) at ref_inliers
@@ -98,6 +102,10 @@ class VioConfig:
     partial_relinearization_check: bool = True  # iSAM2: check only the variables the update touched (cheaper)
     extra_iterations: int = 0             # extra iSAM2 iterations (empty updates) after each frame
     max_imu_gap_ns: int = DEFAULT_MAX_GAP_NS  # an IMU spacing above this between two frames is an error
+    gyro_noise_scale: float = 1.0         # the gyroscope white-noise density is multiplied by this
+    accel_noise_scale: float = 1.0        # the accelerometer white-noise density is multiplied by this
+    gyro_walk_scale: float = 1.0          # the gyroscope bias random walk is multiplied by this
+    accel_walk_scale: float = 1.0         # the accelerometer bias random walk is multiplied by this
     landmarks: bool = True                # projection factors on feature tracks (3-D landmarks, as Kimera-VIO / OKVIS)
                                           #   beside the two-view factors; they carry the scale and tie far frames
     pixel_sigma_px: float = 1.0           # landmark reprojection sigma, pixels
@@ -110,6 +118,9 @@ class VioConfig:
                                           #   dropped (and ends the track's landmark)
     landmark_every: int = 3               # landmark observations enter the graph every this many frames (keyframes
                                           #   at 6.7 Hz for a 20 Hz camera; tracks are followed through every frame)
+    landmark_max_obs: int = 10            # a landmark takes at most this many observations; a track that goes on
+                                          #   starts a new one (KLT tracks last hundreds of frames: one landmark
+                                          #   over them all ties every state it saw into one dense clique)
     max_landmarks: int = 120              # at most this many landmarks are tracked at once …
     max_new_landmarks: int = 25           # … and at most this many created per keyframe (longest tracks first)
 
@@ -125,6 +136,8 @@ class VioConfig:
                                f"got {self.robust_kernel!r}")
         if self.smoother not in ("windowed", "isam2", "fixed_lag"):
             raise BackendError(f"VioConfig.smoother must be 'windowed', 'isam2' or 'fixed_lag', got {self.smoother!r}")
+        if self.window_prior not in ("joint", "diagonal"):
+            raise BackendError(f"VioConfig.window_prior must be 'joint' or 'diagonal', got {self.window_prior!r}")
         if not self.window_s > 0:
             raise BackendError(f"VioConfig.window_s must be > 0, got {self.window_s}")
         if self.factorization not in ("QR", "CHOLESKY"):
@@ -170,12 +183,17 @@ class VioSmoother:
             gtsam.noiseModel.mEstimator.Huber.Create(config.landmark_huber_k),
             gtsam.noiseModel.Isotropic.Sigma(2, config.pixel_sigma_px / self._focal_px))
         self._tracks: dict[int, list] = {}    # track id → [(state number, xy_norm (2,))] not yet in the graph
-        self._lm: dict[int, tuple] = {}       # track id → (landmark number, time (s) it was last observed)
+        self._lm: dict[int, tuple] = {}       # track id → (landmark number, time (s) it was last observed,
+                                              #   observations in the graph)
         self._n_lm = 0
         self._lm_point: dict[int, np.ndarray] = {}   # landmark number → its estimate, cached within one frame
         self.landmark_factors = 0             # reprojection factors added
         self.landmarks_created = 0
-        self.noise = noise
+        self.noise = noise = dataclasses.replace(
+            noise, gyro_noise_density=noise.gyro_noise_density * config.gyro_noise_scale,
+            accel_noise_density=noise.accel_noise_density * config.accel_noise_scale,
+            gyro_random_walk=noise.gyro_random_walk * config.gyro_walk_scale,
+            accel_random_walk=noise.accel_random_walk * config.accel_walk_scale)
         self._T_bc = gtsam.Pose3(check_pose(T_body_cam, "T_body_cam"))
         self._pim = gtsam.PreintegratedImuMeasurements(make_params(noise, T_body_imu),
                                                        gtsam.imuBias.ConstantBias())
@@ -436,7 +454,7 @@ class VioSmoother:
         from tracks with enough observations and parallax); returns the number of factors added."""
         cfg = self.config
         lag_edge = ts - cfg.lag_s + 1e-6 if self._fixed_lag else -np.inf
-        for tid in [t for t, (_, last_ts) in self._lm.items() if last_ts <= lag_edge]:
+        for tid in [t for t, (_, last_ts, _) in self._lm.items() if last_ts <= lag_edge]:
             del self._lm[tid]                  # marginalised with its last observing state: the track starts anew
         gate = cfg.landmark_gate_px / self._focal_px
         cams: dict[int, gtsam.Pose3] = {k: cam_k}
@@ -444,8 +462,10 @@ class VioSmoother:
         live = set()
         for tid, xy in zip(np.asarray(obs.track_id).tolist(), np.asarray(obs.xy_norm, float)):
             live.add(tid)
+            if tid in self._lm and self._lm[tid][2] >= cfg.landmark_max_obs:
+                del self._lm[tid]              # long enough: the track goes on as a new landmark (bounded cliques)
             if tid in self._lm:
-                lm, _ = self._lm[tid]
+                lm, _, n_obs = self._lm[tid]
                 p = self._lm_point.get(lm)
                 if p is None:
                     p = self._lm_point[lm] = self._smoother.calculateEstimatePoint3(L(lm))
@@ -455,7 +475,7 @@ class VioSmoother:
                     self._tracks[tid] = [(k, xy)]
                     continue
                 graph.add(gtsam.GenericProjectionFactorCal3_S2(xy, self._pix_noise, C(k), L(lm), self._Kn))
-                self._lm[tid] = (lm, ts)
+                self._lm[tid] = (lm, ts, n_obs + 1)
                 stamps[L(lm)] = ts
                 added += 1
                 continue
@@ -483,7 +503,7 @@ class VioSmoother:
             stamps[L(lm)] = ts
             for i, o in tr:
                 graph.add(gtsam.GenericProjectionFactorCal3_S2(o, self._pix_noise, C(i), L(lm), self._Kn))
-            self._lm[tid] = (lm, ts)
+            self._lm[tid] = (lm, ts, len(tr))
             del self._tracks[tid]
             self.landmarks_created += 1
             n_new += 1
@@ -529,19 +549,41 @@ class VioSmoother:
         return _Isam2Window(self._isam_params)
 
     def _rewindow(self, k: int, nav: gtsam.NavState, b, ts: float) -> None:
-        """Start a new iSAM2 window at state ``k``: its pose, velocity and bias and every live landmark carry over
-        as priors with their marginal covariances (cross-correlations are dropped); earlier states keep their
-        last smoothed values."""
+        """Start a new iSAM2 window at state ``k``. ``window_prior="joint"``: the old window's linearised graph is
+        marginalised onto state ``k`` (pose, velocity, bias) and every live landmark (Schur complement, by partial
+        QR elimination of everything else), and that marginal enters the new window as linear factors: the
+        correlations between pose, velocity, bias and structure (what carries scale and yaw over) are kept.
+        ``"diagonal"``: independent priors with each variable's own marginal covariance (correlations dropped).
+        Earlier states keep their last smoothed values."""
         sm = self._smoother
+        live = [v[0] for v in self._lm.values()]
+        for tid in list(self._tracks):
+            self._tracks[tid] = [o for o in self._tracks[tid] if o[0] >= k]
+        if self.config.window_prior == "joint":
+            est = sm.calculateEstimate()
+            keep = [X(k), V(k), B(k)] + [L(lm) for lm in live]
+            keep_set = set(keep)
+            factors = sm.getFactors()
+            lin = factors.linearize(est)
+            drop = [key for key in est.keys() if key not in keep_set]
+            _, marginal = lin.eliminatePartialMultifrontal(drop, gtsam.EliminateQR)
+            point = gtsam.Values()            # the linearisation point of the marginal
+            point.insert(X(k), est.atPose3(X(k)))
+            point.insert(V(k), est.atVector(V(k)))
+            point.insert(B(k), est.atConstantBias(B(k)))
+            for lm in live:
+                point.insert(L(lm), est.atPoint3(L(lm)))
+            priors = [gtsam.LinearContainerFactor(marginal.at(i), point) for i in range(marginal.size())
+                      if marginal.at(i) is not None]
+            lms = [(lm, est.atPoint3(L(lm)), None) for lm in live]
+            self._start_window(k, ts, nav, b, None, lms, priors)
+            return
 
         def gauss(c):
             c = 0.5 * (c + c.T)
             return gtsam.noiseModel.Gaussian.Covariance(c + np.eye(len(c)) * 1e-12 * max(np.trace(c), 1e-12))
         noises = tuple(gauss(sm.marginalCovariance(key)) for key in (X(k), V(k), B(k)))
-        lms = [(lm, sm.calculateEstimatePoint3(L(lm)), gauss(sm.marginalCovariance(L(lm))))
-               for lm, _ in self._lm.values()]
-        for tid in list(self._tracks):
-            self._tracks[tid] = [o for o in self._tracks[tid] if o[0] >= k]
+        lms = [(lm, sm.calculateEstimatePoint3(L(lm)), gauss(sm.marginalCovariance(L(lm)))) for lm in live]
         self._start_window(k, ts, nav, b, noises, lms)
 
     def _reset(self, k: int, x_pred: gtsam.NavState, b_prev, ts: float, exc: Exception):
@@ -560,10 +602,12 @@ class VioSmoother:
                                                    gtsam.noiseModel.Diagonal.Sigmas(bsig)))
         return self._read(k)
 
-    def _start_window(self, k: int, ts: float, nav: gtsam.NavState, b, noises: tuple, landmarks=()) -> None:
-        """A new smoother whose first state is ``k`` (priors on pose, velocity and bias with ``noises``, and on each
-        ``(landmark number, position, noise)`` of ``landmarks``); states before ``k`` keep their last value (their
-        value when newest where the old smoother cannot give one)."""
+    def _start_window(self, k: int, ts: float, nav: gtsam.NavState, b, noises: tuple | None, landmarks=(),
+                      priors=()) -> None:
+        """A new smoother whose first state is ``k``: priors on pose, velocity and bias with ``noises`` and on each
+        ``(landmark number, position, noise)`` of ``landmarks`` — or, with ``noises=None``, the given ``priors``
+        (linear factors) on them instead; states before ``k`` keep their last value (their value when newest where
+        the old smoother cannot give one)."""
         for i in range(self._oldest, k):
             if i not in self._done:
                 try:
@@ -576,9 +620,13 @@ class VioSmoother:
         self._window_t0 = ts
         graph = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
-        graph.add(gtsam.PriorFactorPose3(X(k), nav.pose(), noises[0]))
-        graph.add(gtsam.PriorFactorVector(V(k), nav.velocity(), noises[1]))
-        graph.add(gtsam.PriorFactorConstantBias(B(k), b, noises[2]))
+        if noises is None:
+            for f in priors:
+                graph.add(f)
+        else:
+            graph.add(gtsam.PriorFactorPose3(X(k), nav.pose(), noises[0]))
+            graph.add(gtsam.PriorFactorVector(V(k), nav.velocity(), noises[1]))
+            graph.add(gtsam.PriorFactorConstantBias(B(k), b, noises[2]))
         graph.add(gtsam.BetweenFactorPose3(X(k), C(k), self._T_bc, self._link_noise))
         values.insert(X(k), nav.pose())
         values.insert(V(k), nav.velocity())
@@ -586,7 +634,8 @@ class VioSmoother:
         values.insert(C(k), nav.pose().compose(self._T_bc))
         stamps = {X(k): ts, V(k): ts, B(k): ts, C(k): ts}
         for lm, point, noise in landmarks:
-            graph.add(gtsam.PriorFactorPoint3(L(lm), point, noise))
+            if noise is not None:
+                graph.add(gtsam.PriorFactorPoint3(L(lm), point, noise))
             values.insert(L(lm), point)
             stamps[L(lm)] = ts
         self._smoother.update(graph, values, stamps)

@@ -21,6 +21,7 @@ import numpy as np
 from backend.vio import VioConfig
 from frontend.detectors import DetectorConfig
 from frontend.geometry import GeometryConfig
+from frontend.tracking import KltConfig
 from ldyno.data import Sequence, open_sequence
 from ldyno.data.rosbag import BagConfig
 from ldyno.errors import InputError
@@ -78,6 +79,10 @@ class RunConfig:
     threads: Optional[int] = 1             # torch threads for attention, set once for the run (None = torch's
                                            #   default: all cores; 1 leaves a core to image decode and OpenCV —
                                            #   attention measured 6 ms on 1 thread vs 56 ms CPU on 2 with a busy machine)
+    vio_tracks: str = "klt"                # vio landmark tracks: "klt" (detector keypoints in the mask, followed by
+                                           #   KLT: sub-pixel, frontend/tracking.py) | "matches" (the consecutive
+                                           #   two-view inlier matches carry track ids; keypoint-quantised)
+    klt: KltConfig = field(default_factory=KltConfig)                   # KLT track settings (vio_tracks klt)
     detectors: DetectorConfig = field(default_factory=DetectorConfig)   # detector parameters and budget
     geometry: GeometryConfig = field(default_factory=GeometryConfig)    # two-view (essential matrix) settings
     vio: VioConfig = field(default_factory=VioConfig)                   # visual-inertial smoother settings
@@ -91,6 +96,8 @@ class RunConfig:
             raise InputError(f"unknown scale '{self.scale}' (groundtruth or none)")
         if self.vio_two_view not in ("imu_rotation", "essential"):
             raise InputError(f"unknown vio_two_view '{self.vio_two_view}' (imu_rotation or essential)")
+        if self.vio_tracks not in ("klt", "matches"):
+            raise InputError(f"unknown vio_tracks '{self.vio_tracks}' (klt or matches)")
         if self.init not in INITS:
             raise InputError(f"unknown init '{self.init}' (one of {', '.join(INITS)})")
         if not 0.0 < self.keep_ratio <= 1.0:
@@ -216,12 +223,13 @@ class _MaskMaker:
         cells = masking.select_cells(scores, cfg.keep_ratio, self.hw)
         return masking.cells_to_mask(cells, self.hw), scores, cells, ms
 
-    def ahead(self, frames, idx: np.ndarray, detect):
+    def ahead(self, frames, idx: np.ndarray, detect, track=None):
         """(mask, scores, cells, attention ms, features, detect ms) of frames ``idx`` in order, each computed
         in one background thread while the caller still works on the previous frame: attention and
         ``detect(img, mask)`` overlap matching, geometry and the smoother on the other core (same inputs in
-        the same order, so the same results). ``frames``: a FramePrefetcher; a frame it could not decode
-        (skip mode) yields None, and the next frame's "previous image" is the last decoded one."""
+        the same order, so the same results). ``track(img, features, mask)``, if given, runs there too, after
+        the detection, frame by frame in order; its result is appended. ``frames``: a FramePrefetcher; a frame it
+        could not decode (skip mode) yields None, and the next frame's "previous image" is the last decoded one."""
         from concurrent.futures import ThreadPoolExecutor
         n = self.cfg.threads if self.scorer is not None else None
         init = None if n is None else (lambda: _torch_threads(n).__enter__())   # this thread's torch threads
@@ -230,7 +238,8 @@ class _MaskMaker:
             mask, scores, cells, a_ms = self(k, prev_img, img, dyn)
             t0 = time.perf_counter()
             feat = detect(img, mask)
-            return mask, scores, cells, a_ms, feat, (time.perf_counter() - t0) * 1e3
+            det_ms = (time.perf_counter() - t0) * 1e3
+            return mask, scores, cells, a_ms, feat, det_ms, (None if track is None else track(img, feat, mask))
 
         oracle = self.cfg.mask == "oracle"
 
@@ -284,8 +293,9 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
     if cfg.backend == "imu":
         return _run_imu_only(seq, cfg, t_start)
 
-    from backend.vio import TwoViewConstraint, VioSmoother
+    from backend.vio import TrackObservations, TwoViewConstraint, VioSmoother
     from frontend import detectors, geometry, labels, matching, reprojection, vo
+    from frontend.tracking import KltTracker
     from ldyno.proxies import imu_noise_of, imu_samples_of
 
     images = seq.require_images()
@@ -331,7 +341,14 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
         return m, dist, kp0, kp1, result
 
     kf = None                      # vio keyframe: (t_ns, features, loop index)
-    tracker = _Tracks(cam.undistort_points)
+    tracker = _Tracks(cam.undistort_points)        # vio_tracks "matches": tracks from the two-view inliers
+    klt_tracker = KltTracker(cfg.klt, cam.undistort_points, focal)   # vio_tracks "klt" (default)
+
+    def klt_step(img, feat, mask):
+        """This frame's KLT track observations (TrackObservations); runs in the mask/detection thread."""
+        order = np.argsort(-feat.scores, kind="stable")          # new tracks start at the strongest keypoints
+        ids, pts = klt_tracker.step(img, feat.keypoints_px[order], mask)
+        return TrackObservations(track_id=ids, xy_norm=cam.undistort_points(pts) if len(pts) else pts)
 
     def keyframe_constraint(feat, t: int, consecutive, j: int):
         """The smoother's two-view constraint keyframe → frame at ``t`` (None when unusable) and the parallax (px)
@@ -379,7 +396,8 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                              skip_undecodable=not cfg.strict)
     skipped: list[int] = []        # loop positions of frames that did not decode (skipped; the IMU bridges them)
     prev_k = None
-    mask_stream = masks.ahead(frames, idx, detector.detect)   # mask + detection one frame ahead
+    mask_stream = masks.ahead(frames, idx, detector.detect,   # mask + detection (+ KLT tracks) one frame ahead
+                              track=klt_step if vio is not None and cfg.vio_tracks == "klt" else None)
     try:
         for j, k in enumerate(idx):
             t = int(t_frames[j])
@@ -390,7 +408,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                             "(--strict makes this an error)", frames.skipped[int(k)], int(k), t)
                 bar.update(1)
                 continue
-            mask, scores, cells, a_ms, feat, det_ms = ahead
+            mask, scores, cells, a_ms, feat, det_ms, klt = ahead
             att_ms.append(a_ms)
             if scores is not None:
                 scores_all.append(scores)
@@ -447,8 +465,8 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                 else:
                     tf = time.perf_counter()
                     c, kf_parallax, reason = keyframe_constraint(feat, t, (kp0, kp1, tv), j)
-                    obs = tracker.update(feat, m if tv is not None else None,
-                                         tv.inlier_mask if tv is not None else None)
+                    obs = klt if klt is not None else tracker.update(feat, m if tv is not None else None,
+                                                                     tv.inlier_mask if tv is not None else None)
                     front_ms[-1] += (time.perf_counter() - tf) * 1e3   # keyframe matching is frontend work
                     t0 += time.perf_counter() - tf
                     stationary = j - kf[2] >= cfg.zupt_min_frames and kf_parallax < cfg.zupt_parallax_px

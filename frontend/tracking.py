@@ -1,0 +1,129 @@
+"""Feature tracks for the smoother's landmarks: pyramidal Lucas–Kanade (KLT) from frame to frame.
+
+Why not the detector's matches: a descriptor match puts a point where the detector fired in each frame, and an ORB
+keypoint found on pyramid level L is quantised to ~1.2^L px. Measured on a replay render (``synth --replay``, 40
+pairs, ORB, true correspondences from depth + pose): matched ORB keypoints are off their true position by 0.78 px
+(median; 1.78 px at p90), KLT moving the same points by 0.055 px (0.12 px at p90). Landmark reprojection factors
+with a 1 px sigma need the latter. So tracks start at the detector's keypoints — inside the keep mask, the learned
+one included — and are then followed by KLT, as VINS-Mono, Kimera-VIO and OpenVINS do.
+
+Per frame (:meth:`KltTracker.step`): live tracks are followed forward and back (a track whose point does not come
+back within ``fb_max_px`` ends); the survivors must be RANSAC inliers of one fundamental matrix (``ransac_px``, on
+undistorted points: moving objects and slips end there); tracks that leave the image or the keep mask end; then new
+tracks start at the strongest keypoints no closer than ``min_distance_px`` to a live one, up to ``max_tracks``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import cv2
+import numpy as np
+
+from frontend.errors import FrontendError
+
+
+@dataclass(frozen=True)
+class KltConfig:
+    """Settings of :class:`KltTracker`."""
+
+    max_tracks: int = 150            # tracks followed at once
+    min_distance_px: float = 20.0    # a new track starts no closer than this to a live one
+    window_px: int = 21              # KLT window side, pixels
+    levels: int = 3                  # KLT pyramid levels above the image
+    fb_max_px: float = 0.5           # forward–backward error above this ends a track
+    ransac_px: float = 1.0           # fundamental-matrix RANSAC threshold (pixels at the focal length) …
+    min_ransac: int = 12             # … applied when at least this many tracks survive (fewer: none ended by it)
+    border_px: int = 8               # a point this close to the image border ends its track
+
+    def __post_init__(self) -> None:
+        if self.max_tracks < 1 or self.window_px < 3 or self.levels < 0:
+            raise FrontendError("KltConfig: max_tracks >= 1, window_px >= 3 and levels >= 0 are required")
+        if not (self.fb_max_px > 0 and self.ransac_px > 0 and self.min_distance_px >= 0):
+            raise FrontendError("KltConfig: fb_max_px and ransac_px must be > 0, min_distance_px >= 0")
+
+
+class KltTracker:
+    """Frame-to-frame KLT tracks (see the module docstring). ``undistort``: pixels (K,2) → normalised (K,2);
+    ``focal_px`` turns ``ransac_px`` into normalised units."""
+
+    def __init__(self, config: KltConfig, undistort: Callable[[np.ndarray], np.ndarray], focal_px: float):
+        self.config = config
+        self._undistort = undistort
+        self._focal = float(focal_px)
+        self._prev: Optional[np.ndarray] = None      # previous image, uint8 H×W
+        self._ids = np.zeros(0, np.int64)            # live track ids
+        self._pts = np.zeros((0, 2), np.float32)     # their points in the previous image, px
+        self._next_id = 0
+        self._criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+
+    def step(self, image: np.ndarray, keypoints_px: np.ndarray, mask: Optional[np.ndarray] = None
+             ) -> tuple[np.ndarray, np.ndarray]:
+        """Follow the live tracks into ``image`` (uint8 H×W) and start new ones at ``keypoints_px`` (K,2), strongest
+        first; ``mask``: bool H×W keep mask (None = all). Returns (track ids (M,) int64, points (M,2) float64 px) of
+        every track alive in this frame (new ones included)."""
+        img = np.asarray(image)
+        if img.ndim != 2 or img.dtype != np.uint8:
+            raise FrontendError(f"KLT needs a uint8 H×W image, got {img.dtype} {img.shape}")
+        h, w = img.shape
+        ids, pts = self._follow(img) if self._prev is not None and len(self._pts) else (self._ids[:0], self._pts[:0])
+        if len(pts):
+            b = self.config.border_px
+            keep = (pts[:, 0] >= b) & (pts[:, 0] < w - b) & (pts[:, 1] >= b) & (pts[:, 1] < h - b)
+            if mask is not None and keep.any():
+                r = np.clip(np.round(pts[:, 1]).astype(int), 0, h - 1)
+                c = np.clip(np.round(pts[:, 0]).astype(int), 0, w - 1)
+                keep &= np.asarray(mask, bool)[r, c]
+            ids, pts = ids[keep], pts[keep]
+        ids, pts = self._seed(ids, pts, np.asarray(keypoints_px, np.float32).reshape(-1, 2), (h, w))
+        self._prev, self._ids, self._pts = img, ids, pts
+        return ids.copy(), pts.astype(np.float64)
+
+    def _follow(self, img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cfg = self.config
+        p0 = self._pts.reshape(-1, 1, 2)
+        lk = dict(winSize=(cfg.window_px, cfg.window_px), maxLevel=cfg.levels, criteria=self._criteria)
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(self._prev, img, p0, None, **lk)
+        p0b, st0, _ = cv2.calcOpticalFlowPyrLK(img, self._prev, p1, None, **lk)
+        p1, p0b = p1.reshape(-1, 2), p0b.reshape(-1, 2)
+        ok = (st1.ravel() == 1) & (st0.ravel() == 1) & np.all(np.isfinite(p1), axis=1)
+        ok &= np.linalg.norm(p0b - self._pts, axis=1) <= cfg.fb_max_px
+        if ok.sum() >= cfg.min_ransac:
+            n0 = self._undistort(self._pts[ok].astype(np.float64))
+            n1 = self._undistort(p1[ok].astype(np.float64))
+            try:
+                _, inl = cv2.findFundamentalMat(n0, n1, cv2.FM_RANSAC, cfg.ransac_px / self._focal, 0.999)
+            except cv2.error:                      # degenerate configuration: keep what the KLT check kept
+                inl = None
+            if inl is not None and len(inl) == ok.sum():
+                idx = np.nonzero(ok)[0]
+                ok[idx[inl.ravel() == 0]] = False
+        return self._ids[ok], p1[ok]
+
+    def _seed(self, ids: np.ndarray, pts: np.ndarray, kp: np.ndarray, hw: tuple[int, int]):
+        cfg = self.config
+        room = cfg.max_tracks - len(ids)
+        if room <= 0 or len(kp) == 0:
+            return ids, pts
+        h, w = hw
+        b = cfg.border_px
+        kp = kp[(kp[:, 0] >= b) & (kp[:, 0] < w - b) & (kp[:, 1] >= b) & (kp[:, 1] < h - b)]
+        occupied = np.zeros((h, w), np.uint8)
+        r = max(int(round(cfg.min_distance_px)), 1)
+        for x, y in pts:
+            cv2.circle(occupied, (int(round(x)), int(round(y))), r, 1, -1)
+        new = []
+        for x, y in kp:
+            xi, yi = int(round(x)), int(round(y))
+            if occupied[min(yi, h - 1), min(xi, w - 1)]:
+                continue
+            new.append((x, y))
+            cv2.circle(occupied, (xi, yi), r, 1, -1)
+            if len(new) >= room:
+                break
+        if not new:
+            return ids, pts
+        new_ids = self._next_id + np.arange(len(new), dtype=np.int64)
+        self._next_id += len(new)
+        return np.concatenate([ids, new_ids]), np.concatenate([pts, np.asarray(new, np.float32)])
