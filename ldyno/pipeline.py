@@ -195,6 +195,18 @@ class _MaskMaker:
             self.grid = self.scorer.grid_shape
         if cfg.mask == "oracle" and not seq.images.has_dynamic_mask:
             raise InputError("mask 'oracle' needs cam0/dynamic_mask/ (written by `ldyno-vio synth`)", seq.path)
+        # The random control is ONE seeded draw (cfg.seed only) held for the whole run: a mask redrawn every frame
+        # overlaps its predecessor on ~26 % of the image, so few keypoints match across a pair (0.24 of the full
+        # image's ORB inliers at keep 0.51), which penalises churn, not the lack of learning. The learned mask is
+        # smoothed over time and changes slowly; a held draw is at least as steady, so what random loses against
+        # it is down to WHERE its cells lie (README "Fair random control").
+        self.random = None      # (mask, cells) of the held random draw, read-only
+        if cfg.mask == "random":
+            from frontend import masking
+            cells = masking.random_cells(self.grid, cfg.keep_ratio, image_hw, seed=cfg.seed)
+            mask = masking.check_mask(masking.cells_to_mask(cells, image_hw))
+            cells.flags.writeable = mask.flags.writeable = False
+            self.random = (mask, cells)
 
     def __call__(self, k: int, prev_img: Optional[np.ndarray], img: np.ndarray,
                  dynamic_mask: Optional[np.ndarray] = None):
@@ -205,8 +217,7 @@ class _MaskMaker:
         if cfg.mask == "none":
             return None, None, None, 0.0
         if cfg.mask == "random":
-            cells = masking.random_cells(self.grid, cfg.keep_ratio, self.hw, seed=cfg.seed * 1_000_003 + k)
-            return masking.check_mask(masking.cells_to_mask(cells, self.hw)), None, cells, 0.0
+            return self.random[0], None, self.random[1], 0.0
         if cfg.mask == "oracle":
             dyn = dynamic_mask if dynamic_mask is not None else self.seq.images.load_dynamic_mask(k)
             return masking.oracle_mask(dyn, cfg.oracle_dilate_px), None, None, 0.0

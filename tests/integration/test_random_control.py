@@ -1,0 +1,50 @@
+"""The random control (``--mask random``) is fair: one seeded block draw held for the whole run, so it keeps
+about its area's share of the full image's inliers (a mask redrawn every frame kept 0.24 at keep 0.51)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from ldyno.data import open_sequence
+from ldyno.pipeline import RunConfig, run_sequence
+
+KEEP = 0.51
+
+
+@pytest.fixture(scope="module")
+def vo_runs(synth_short):
+    """ORB two-view runs (``--backend vo``) on the short synthetic sequence: full image and random seeds 0–2."""
+    seq = open_sequence("synthetic", synth_short)
+    base = RunConfig(dataset="synthetic", path=str(synth_short), backend="vo", mask="none", keep_ratio=KEEP)
+    full = run_sequence(seq, base, progress=False)
+    rand = {s: run_sequence(seq, dataclasses.replace(base, mask="random", seed=s), progress=False) for s in (0, 1, 2)}
+    return full, rand
+
+
+def test_random_mask_keeps_its_area_share_of_inliers(vo_runs):
+    full, rand = vo_runs
+    shares = [r.record["inliers_mean"] / full.record["inliers_mean"] for r in rand.values()]
+    # measured 0.497 / 0.494 / 0.505 (issue 11's bound: >= 0.4; a per-frame redraw kept 0.24 on the default sequence)
+    for s, r in zip(rand, shares):
+        assert 0.4 <= r <= 0.62, (s, r)
+    assert float(np.median(shares)) == pytest.approx(KEEP, abs=0.05)
+    for r in rand.values():
+        assert r.record["search_space_ratio"] == pytest.approx(KEEP, abs=0.01)
+
+
+def test_random_mask_is_one_draw_per_seed(vo_runs, synth_short):
+    _, rand = vo_runs
+    cells = {s: r.keep_cells for s, r in rand.items()}
+    for s, c in cells.items():
+        assert c.shape[0] == rand[s].record["frames"]
+        assert np.all(c == c[:1]), s                 # the same cells on every frame of the run
+        assert c[0].mean() == pytest.approx(KEEP, abs=0.02)
+    assert not np.array_equal(cells[0][0], cells[1][0]) and not np.array_equal(cells[1][0], cells[2][0])
+    # seeded by RunConfig.seed only: another stretch of the sequence with the same seed gets the same draw
+    cfg = RunConfig(dataset="synthetic", path=str(synth_short), backend="vo", mask="random", keep_ratio=KEEP, seed=1,
+                    first_frame=40, max_frames=6)
+    other = run_sequence(open_sequence("synthetic", synth_short), cfg, progress=False)
+    assert np.array_equal(other.keep_cells[0], cells[1][0])
