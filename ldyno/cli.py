@@ -58,6 +58,7 @@ EPILOG_BENCH = """examples:
 EPILOG_ATE = """examples:
   ldyno-vio ate --gt KITTI_00_gt.txt --est KITTI_00_ORB.txt --format kitti --align se3
   ldyno-vio ate --gt out/a/groundtruth.tum --est out/a/trajectory.tum --json
+  ldyno-vio ate --gt out/a/groundtruth.tum --constant-pose        # the never-moving baseline, scored the same way
 """
 EPILOG_PLOT = """examples:
   ldyno-vio plot out/demo                            # figures into out/demo/plots/
@@ -124,7 +125,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("ate", help="evo APE (absolute trajectory error) of an estimate file against ground truth",
                        epilog=EPILOG_ATE, formatter_class=fmt)
     p.add_argument("--gt", required=True, help="ground-truth file (or EuRoC sequence folder)")
-    p.add_argument("--est", required=True, help="estimated trajectory file")
+    est = p.add_mutually_exclusive_group(required=True)
+    est.add_argument("--est", help="estimated trajectory file")
+    est.add_argument("--constant-pose", action="store_true",
+                     help="score the baseline that holds the first ground-truth pose (no estimate file)")
     p.add_argument("--format", choices=["euroc", "tum", "kitti"], default=None,
                    help="format of both files (default: detect each: folder/.csv = euroc, 8 fields = tum, 12 = kitti)")
     p.add_argument("--align", choices=["se3", "sim3", "none"], default="se3",
@@ -228,8 +232,11 @@ def _cmd_proxies(args: argparse.Namespace) -> int:
 
 
 def _cmd_ate(args: argparse.Namespace) -> int:
-    from ldyno.evaluation.metrics import ate_files, format_ape
-    stats = ate_files(args.gt, args.est, fmt=args.format, align=args.align, max_diff_s=args.max_diff_s)
+    from ldyno.evaluation.metrics import ate_files, constant_pose_file, format_ape
+    if args.constant_pose:
+        stats = constant_pose_file(args.gt, fmt=args.format, align=args.align)
+    else:
+        stats = ate_files(args.gt, args.est, fmt=args.format, align=args.align, max_diff_s=args.max_diff_s)
     print(json.dumps(stats, indent=2) if args.json else format_ape(stats))
     return 0
 

@@ -8,6 +8,7 @@
   and rotation angle (deg).
 - :func:`ate_from_arrays` / :func:`rpe_from_arrays` — the same on the project's arrays (``t_ns`` int64,
   ``T_world_body`` (N,4,4)), for the pipeline.
+- :func:`constant_pose_ape` — the baseline that never leaves the first pose, scored the same way.
 
 Results are dataclasses; ``result["rmse"]`` and :meth:`ApeResult.stats` give the statistics as a dict
 (``rmse, mean, median, std, min, max, sse, n`` and the ``alignment`` used).
@@ -176,6 +177,38 @@ def ate_from_arrays(t_ref_ns: np.ndarray, T_ref: np.ndarray, t_est_ns: np.ndarra
     """:func:`ape` on the project's arrays (``t_ns`` int64 (N,), ``T_world_body`` (N,4,4))."""
     return ape(Trajectory(T_ref, t_ref_ns, "reference"), Trajectory(T_est, t_est_ns, "estimate"),
                align=align, max_diff_s=max_diff_s)
+
+
+def constant_pose_ape(traj_ref: TrajLike, align: str = "se3") -> ApeResult:
+    """APE of the baseline that never moves: the reference's first pose held at every reference pose, scored
+    like any estimate (evo ``APE``, translation part) — what an ATE figure must beat to mean anything.
+
+    ``align="none"``: the held first pose as is (drift from the common start). ``se3``/``sim3``: evo's Umeyama
+    is degenerate for one repeated position, but the alignment it seeks is known in closed form — a rotation or
+    scale maps a single point to a single point, and the summed squared distance to the reference positions is
+    least at their centroid — so the held pose is moved to the centroid (``T_align`` is that translation) and
+    scored with no further alignment. Then RMSE = the RMS distance of the reference from its centroid.
+    """
+    if align not in ALIGNMENTS:
+        raise InputError(f"unknown alignment '{align}' (one of {', '.join(ALIGNMENTS)})")
+    ref = _as_trajectory(traj_ref)
+    if len(ref) < (1 if align == "none" else MIN_POSES_TO_ALIGN):
+        raise InputError(f"only {len(ref)} reference poses (need {1 if align == 'none' else MIN_POSES_TO_ALIGN})",
+                         ref.name or None)
+    T_align = np.eye(4)
+    if align != "none":
+        T_align[:3, 3] = ref.positions_xyz.mean(axis=0) - ref.positions_xyz[0]
+    held = np.repeat((T_align @ ref.T_world_body[0])[None], len(ref), axis=0)
+    est = Trajectory(held, ref.t_ns, "constant pose", ref.t_s)
+    res = ape(ref, est, align="none")
+    return ApeResult(alignment=align, errors_m=res.errors_m, ref=res.ref, est_aligned=res.est_aligned,
+                     T_align=T_align, scale=1.0, stats_=res.stats_)
+
+
+def constant_pose_file(gt_path, fmt: str | None = None, align: str = "se3") -> dict:
+    """:func:`constant_pose_ape` statistics of a ground-truth file (``ate --constant-pose``)."""
+    from ldyno.evaluation.trajectories import read_trajectory
+    return constant_pose_ape(read_trajectory(gt_path, fmt), align=align).stats()
 
 
 # ---------------------------------------------------------------------------------------- RPE

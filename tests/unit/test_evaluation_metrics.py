@@ -184,3 +184,33 @@ def test_format_ape_lists_the_figures():
     gt = _helix()
     text = format_ape(ate_from_arrays(_t(), gt, _t(), gt, align="none").stats())
     assert "alignment none" in text and f"{N} poses" in text and "rmse   0.000000" in text
+
+
+def test_constant_pose_baseline_on_a_straight_line_has_its_closed_form():
+    from ldyno.evaluation.metrics import constant_pose_ape
+    n, step_m = 41, 0.05
+    u = np.array([2.0, -1.0, 2.0]) / 3.0                      # unit direction
+    T = _helix(n)                                             # any orientations: APE is on translation only
+    T[:, :3, 3] = np.array([1.0, 2.0, 0.5]) + step_m * np.arange(n)[:, None] * u
+    ref = Trajectory(T, _t(n), "gt")
+    held = constant_pose_ape(ref, align="none")               # error i·d: RMSE d·sqrt((n−1)(2n−1)/6)
+    assert held["rmse"] == pytest.approx(step_m * np.sqrt((n - 1) * (2 * n - 1) / 6), rel=1e-12)
+    assert held["mean"] == pytest.approx(step_m * (n - 1) / 2, rel=1e-12)
+    assert held["max"] == pytest.approx(step_m * (n - 1), rel=1e-12) and held["n"] == n
+    for align in ("se3", "sim3"):                             # best placement = the centroid: |i − (n−1)/2|·d
+        best = constant_pose_ape(ref, align=align)
+        assert best["rmse"] == pytest.approx(step_m * np.sqrt((n * n - 1) / 12), rel=1e-12)
+        assert best["max"] == pytest.approx(step_m * (n - 1) / 2, rel=1e-12)
+        assert best.alignment == align and best.n == n
+    # evo's Umeyama cannot align a constant estimate itself (degenerate), hence the closed-form placement
+    with pytest.raises(InputError, match="cannot align"):
+        ape(ref, Trajectory(np.repeat(T[:1], n, axis=0), _t(n), "held"), align="se3")
+    # the limit evo's own Umeyama reaches: a helix shrunk towards its centroid by 1e-6 (non-degenerate), se3-aligned
+    H = _helix()
+    shrunk = H.copy()
+    c = H[:, :3, 3].mean(axis=0)
+    shrunk[:, :3, 3] = c + 1e-6 * (H[:, :3, 3] - c)
+    limit = ape(Trajectory(H, _t(), "gt"), Trajectory(shrunk, _t(), "shrunk"), align="se3")["rmse"]
+    assert constant_pose_ape(Trajectory(H, _t(), "gt"), align="se3")["rmse"] == pytest.approx(limit, abs=1e-5)
+    with pytest.raises(InputError):
+        constant_pose_ape(Trajectory(T[:2], _t(2), "short"), align="se3")
