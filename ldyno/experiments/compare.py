@@ -4,6 +4,9 @@ Every consecutive camera pair gets three relative camera poses ``T_cam_k_cam_k+1
 the windowed IMU proxy (the training target; ``--init groundtruth`` when ground truth exists) and the
 ground truth. Errors: translation ‖Δt‖ (m) and rotation angle (deg). Reported per window of the model's
 LSTM (mean over its pairs) and over all pairs (mean, median), JSON + markdown.
+
+The ``zero`` rows are the baseline that predicts no motion for every pair (identity relative pose), scored
+the same way: its error is the size of the motion itself, so PoseNet means something only below it.
 """
 
 from __future__ import annotations
@@ -16,7 +19,8 @@ import numpy as np
 from ldyno.data import Sequence
 from ldyno.errors import InputError
 
-PAIRS = (("posenet", "proxy"), ("posenet", "groundtruth"), ("proxy", "groundtruth"))
+PAIRS = (("posenet", "proxy"), ("posenet", "groundtruth"), ("zero", "proxy"), ("zero", "groundtruth"),
+         ("proxy", "groundtruth"))
 
 
 def compare(seq: Sequence, checkpoint: str | Path, window: int | None = None, init: str = "auto") -> dict[str, Any]:
@@ -27,6 +31,7 @@ def compare(seq: Sequence, checkpoint: str | Path, window: int | None = None, in
     images = seq.require_images()
     frames = np.stack([images.load(i) for i in range(len(images))])
     est = {"posenet": predict_relative_poses(checkpoint, frames, window), "proxy": proxy_rel6(seq, init)}
+    est["zero"] = np.zeros_like(est["proxy"])       # zero motion: identity relative pose [t = 0, so3 log = 0]
     gt = groundtruth_rel6(seq)
     if gt is not None:
         est["groundtruth"] = gt
