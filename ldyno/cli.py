@@ -54,6 +54,8 @@ EPILOG_COMPARE = """examples:
 EPILOG_BENCH = """examples:
   ldyno-vio bench --detectors orb,sift --masks none,learned,random --out out/bench   # embedded synthetic room
   ldyno-vio bench --dataset euroc --path MH_01_easy --path V1_01_easy --repeats 3 --out out/bench_euroc
+  ldyno-vio bench --seeds --detectors orb --masks none,learned,random,oracle --backend vo --out out/bench_test
+  ldyno-vio bench --seeds 300-302 --seq-duration-s 10 --cache /tmp/seqs --out out/bench_3
 """
 EPILOG_ATE = """examples:
   ldyno-vio ate --gt KITTI_00_gt.txt --est KITTI_00_ORB.txt --format kitti --align se3
@@ -186,6 +188,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--masks", default="none,learned,random,oracle", help="comma-separated masks")
     p.add_argument("--backend", choices=["vio", "vo", "imu"], default=None, help="estimator (default vio)")
     p.add_argument("--repeats", type=int, default=1, help="runs per configuration (median reported)")
+    p.add_argument("--seeds", nargs="?", const="test", default=None, metavar="SEEDS",
+                   help="run over synthetic sequences of these seeds instead of --path (\"300,301\", \"300-304\"; "
+                        "alone or \"test\": the default test seeds of ldyno/splits.py, \"validation\": the "
+                        "validation ones), rendered once into --cache; reports medians and min–max over them")
+    p.add_argument("--seq-duration-s", type=float, default=None,
+                   help="length of the --seeds sequences in s (default 20; 2–4 moving objects by seed)")
+    p.add_argument("--cache", default=None, help="folder for the --seeds sequences (default: the user cache)")
     _add_common(p)
 
     return parser
@@ -287,7 +296,15 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     paths = args.path or []
     args.path = None
     base = run_config_from_args(args)
-    if paths:
+    if args.seeds is None and (args.seq_duration_s is not None or args.cache is not None):
+        raise InputError("--seq-duration-s and --cache apply only with --seeds")
+    if args.seeds is not None:
+        from ldyno.experiments.bench import parse_seeds, seed_sequences
+        if paths or base.dataset not in (None, "synthetic"):
+            raise InputError("--seeds renders its own synthetic sequences: give it without --path/--dataset")
+        seqs = [open_sequence("synthetic", p) for p in seed_sequences(parse_seeds(args.seeds), args.cache,
+                                                                      args.seq_duration_s, progress=not args.quiet)]
+    elif paths:
         if base.dataset is None:
             raise InputError("--path needs --dataset")
         seqs = [open_sequence(base.dataset, p, base.rosbag) for p in paths]
@@ -301,7 +318,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     records, skipped = bench(seqs, base, dets, masks, repeats=args.repeats, progress=not args.quiet)
     out = write_bench(args.out, records, skipped, masks, base, force=args.force)
     print((out / "bench.md").read_text())
-    print(f"wrote {out}/bench.json, bench.csv, bench.md")
+    print(f"wrote {out}/bench.json, bench.csv, bench_summary.json, bench_summary.csv, bench_ratios.csv, bench.md")
     return 0
 
 
