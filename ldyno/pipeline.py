@@ -199,7 +199,7 @@ class _MaskMaker:
         # overlaps its predecessor on ~26 % of the image, so few keypoints match across a pair (0.24 of the full
         # image's ORB inliers at keep 0.51), which penalises churn, not the lack of learning. The learned mask is
         # smoothed over time and changes slowly; a held draw is at least as steady, so what random loses against
-        # it is down to WHERE its cells lie (README "Fair random control").
+        # it is down to WHERE its cells lie (it keeps 0.45-0.52 of the inliers; README "Fair random control").
         self.random = None      # (mask, cells) of the held random draw, read-only
         if cfg.mask == "random":
             from frontend import masking
