@@ -13,15 +13,25 @@ more precise than any two-view rotation); rejected, missing or weak results add 
 count as ``tracking_failures`` — the run never stops for them. A result without a translation direction
 (``t_dir_cam0=None``: too little parallax) adds a rotation-only relative-pose factor instead.
 
+Landmarks (``VioConfig.landmarks``, default on): feature tracks (``TrackObservations``; the pipeline feeds KLT
+tracks, ``frontend/tracking.py``) become 3-D points ``L(j)`` with Huber-robust ``GenericProjectionFactorCal3_S2``
+reprojection factors on ``C(k)`` every ``landmark_every`` frames, once a track has ``landmark_min_obs`` observations
+with enough parallax; a landmark takes at most ``landmark_max_obs`` observations (bounded cliques).
+
 Smoothers (``VioConfig.smoother``):
-- ``"isam2"`` (default): iSAM2 over the whole trajectory, no marginalisation. Per-frame cost stays low
-  for chain-structured graphs (see :func:`benchmark`); ``lag_s`` is unused.
+- ``"windowed"`` (default): iSAM2 over a window of ``window_s`` seconds, restarted from its newest state and live
+  landmarks with priors (``window_prior``): the cost per frame stays bounded over any sequence length.
+- ``"isam2"``: iSAM2 over the whole trajectory, no marginalisation (cost grows with the sequence).
 - ``"fixed_lag"``: GTSAM ``IncrementalFixedLagSmoother`` with lag ``lag_s``; states that leave the
   window keep their last smoothed value. Less accurate here: the direction factor is very nonlinear at
   frame-to-frame baselines of a few centimetres and marginals freeze its linearisation.
-Both use QR factorisation: with Cholesky, iSAM2 raised IndeterminantLinearSystem on plain IMU chains
+All use QR factorisation: with Cholesky, iSAM2 raised IndeterminantLinearSystem on plain IMU chains
 (weakly observed global position/yaw next to 5e10-information bias links). Should GTSAM still fail, the
 window restarts from the IMU prediction (``resets``).
+
+IMU noise: the data's densities (EuRoC ``sensor.yaml``) times ``gyro_noise_scale`` / ``accel_noise_scale`` and
+the walks times ``gyro_walk_scale`` / ``accel_walk_scale`` (all 1 by default: inflating the white noise 20×/40×,
+to what V1_01's in-flight vibration measures, made the V1_01 replay worse: 0.57 m instead of 0.19 m).
 
 Use::
 
@@ -128,7 +138,8 @@ class VioConfig:
         if not self.lag_s > 0:
             raise BackendError(f"VioConfig.lag_s must be > 0, got {self.lag_s}")
         for name in ("rot_sigma_rad", "dir_sigma_rad", "extrinsic_sigma", "huber_k", "max_sigma_scale",
-                     "gate_rot_rad", "gate_dir_rad"):
+                     "gate_rot_rad", "gate_dir_rad", "gyro_noise_scale", "accel_noise_scale", "gyro_walk_scale",
+                     "accel_walk_scale"):
             if not getattr(self, name) > 0:
                 raise BackendError(f"VioConfig.{name} must be > 0, got {getattr(self, name)}")
         if self.robust_kernel not in ("huber", "cauchy", "geman_mcclure", "tukey"):

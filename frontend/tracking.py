@@ -9,8 +9,9 @@ one included — and are then followed by KLT, as VINS-Mono, Kimera-VIO and Open
 
 Per frame (:meth:`KltTracker.step`): live tracks are followed forward and back (a track whose point does not come
 back within ``fb_max_px`` ends); the survivors must be RANSAC inliers of one fundamental matrix (``ransac_px``, on
-undistorted points: moving objects and slips end there); tracks that leave the image or the keep mask end; then new
-tracks start at the strongest keypoints no closer than ``min_distance_px`` to a live one, up to ``max_tracks``.
+undistorted points: moving objects and slips end there); tracks that leave the image end (and those that leave the
+keep mask, with ``mask_ends_tracks``); then new tracks start at the strongest keypoints — the detector's, inside the
+keep mask — no closer than ``min_distance_px`` to a live one, up to ``max_tracks``.
 """
 
 from __future__ import annotations
@@ -36,6 +37,8 @@ class KltConfig:
     ransac_px: float = 1.0           # fundamental-matrix RANSAC threshold (pixels at the focal length) …
     min_ransac: int = 12             # … applied when at least this many tracks survive (fewer: none ended by it)
     border_px: int = 8               # a point this close to the image border ends its track
+    mask_ends_tracks: bool = True    # a track whose point leaves the keep mask ends (False: the mask only says
+                                     #   where tracks start; a track lives while KLT and RANSAC keep it)
 
     def __post_init__(self) -> None:
         if self.max_tracks < 1 or self.window_px < 3 or self.levels < 0:
@@ -71,7 +74,7 @@ class KltTracker:
         if len(pts):
             b = self.config.border_px
             keep = (pts[:, 0] >= b) & (pts[:, 0] < w - b) & (pts[:, 1] >= b) & (pts[:, 1] < h - b)
-            if mask is not None and keep.any():
+            if mask is not None and self.config.mask_ends_tracks and keep.any():
                 r = np.clip(np.round(pts[:, 1]).astype(int), 0, h - 1)
                 c = np.clip(np.round(pts[:, 0]).astype(int), 0, w - 1)
                 keep &= np.asarray(mask, bool)[r, c]

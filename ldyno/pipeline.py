@@ -351,7 +351,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                                    focal_px=focal)
         return m, dist, kp0, kp1, result
 
-    kf = None                      # vio keyframe: (t_ns, features, loop index)
+    kf = None                      # vio keyframe: (t_ns, features, loop index, KLT tracks or None)
     tracker = _Tracks(cam.undistort_points)        # vio_tracks "matches": tracks from the two-view inliers
     klt_tracker = KltTracker(cfg.klt, cam.undistort_points, focal)   # vio_tracks "klt" (default)
 
@@ -361,16 +361,22 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
         ids, pts = klt_tracker.step(img, feat.keypoints_px[order], mask)
         return TrackObservations(track_id=ids, xy_norm=cam.undistort_points(pts) if len(pts) else pts)
 
-    def keyframe_constraint(feat, t: int, consecutive, j: int):
+    def keyframe_constraint(feat, t: int, consecutive, j: int, obs):
         """The smoother's two-view constraint keyframe → frame at ``t`` (None when unusable) and the parallax (px)
-        to the keyframe (inf when unknown). ``consecutive``: (kp0, kp1, two-view) of the previous frame → t."""
-        ref_t, ref_feat = kf[0], kf[1]
-        if ref_t == prev_t:
-            kp0, kp1, tv_e = consecutive
+        to the keyframe (inf when unknown). ``consecutive``: (kp0, kp1, two-view) of the previous frame → t;
+        ``obs``: this frame's KLT tracks (with vio_tracks klt the correspondences come from the tracks the keyframe
+        and this frame share: sub-pixel, and no second descriptor match per frame)."""
+        ref_t, ref_feat, _, ref_obs = kf
+        if obs is not None and ref_obs is not None:
+            _, a, b = np.intersect1d(ref_obs.track_id, obs.track_id, assume_unique=True, return_indices=True)
+            n0, n1 = ref_obs.xy_norm[a], obs.xy_norm[b]
         else:
-            mk = matching.match(ref_feat.descriptors, feat.descriptors, detector.norm, cfg.match_ratio)
-            kp0, kp1, tv_e = ref_feat.keypoints_px[mk[:, 0]], feat.keypoints_px[mk[:, 1]], None
-        n0, n1 = cam.undistort_points(kp0), cam.undistort_points(kp1)
+            if ref_t == prev_t:
+                kp0, kp1, tv_e = consecutive
+            else:
+                mk = matching.match(ref_feat.descriptors, feat.descriptors, detector.norm, cfg.match_ratio)
+                kp0, kp1, tv_e = ref_feat.keypoints_px[mk[:, 0]], feat.keypoints_px[mk[:, 1]], None
+            n0, n1 = cam.undistort_points(kp0), cam.undistort_points(kp1)
         T_pred = vio.predict_T_cam0_cam1(ref_t, t)
         par = geometry.parallax_given_rotation(n0, n1, T_pred[:3, :3]) if T_pred is not None else None
         if par is None:            # keyframe no longer a state, or nothing matched it: a new keyframe follows
@@ -386,7 +392,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                 return None, par_px, "too_few_inliers"
             return TwoViewConstraint(T_pred[:3, :3], d.t_dir_cam0, d.n_inliers, ref_t_ns=ref_t, parallax_px=par_px,
                                      direction_only=True), par_px, ""
-        if tv_e is None:
+        if obs is not None or tv_e is None:
             tv_e = geometry.two_view(n0, n1, cfg.geometry, focal_px=focal)
         if tv_e is None or not tv_e.translation_ok:
             return None, par_px, "no_result" if tv_e is None else "low_parallax"
@@ -472,10 +478,10 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                     tracker.first(feat)
                     start, init_used = start_state(seq, cfg, samples, t)
                     vio.initialize(start.t_ns, start.T_world_body, start.v_world, start.gyro_bias, start.accel_bias)
-                    kf = (t, feat, j)
+                    kf = (t, feat, j, klt)
                 else:
                     tf = time.perf_counter()
-                    c, kf_parallax, reason = keyframe_constraint(feat, t, (kp0, kp1, tv), j)
+                    c, kf_parallax, reason = keyframe_constraint(feat, t, (kp0, kp1, tv), j, klt)
                     obs = klt if klt is not None else tracker.update(feat, m if tv is not None else None,
                                                                      tv.inlier_mask if tv is not None else None)
                     front_ms[-1] += (time.perf_counter() - tf) * 1e3   # keyframe matching is frontend work
@@ -483,7 +489,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                     stationary = j - kf[2] >= cfg.zupt_min_frames and kf_parallax < cfg.zupt_parallax_px
                     vio.add_frame(t, c, stationary=stationary, tracks=obs, no_view_reason=reason)
                     if kf_parallax > cfg.keyframe_parallax_px or j - kf[2] >= cfg.keyframe_max_frames:
-                        kf = (t, feat, j)
+                        kf = (t, feat, j, klt)
             elif prev_feat is not None:
                 vo_results.append(tv)
             back_ms.append((time.perf_counter() - t0) * 1e3)
@@ -610,8 +616,9 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
 
     ``auto``: the robot's own sensors: a still start from ``t0_ns`` found in the IMU
     (:func:`backend.imu_only.still_duration_s`); gravity and the gyroscope bias come from the whole still span
-    (up to ``START_SEARCH_S``). Without one (a moving start) it warns and starts as if still (``still_assumed``);
-    a sequence with under 0.2 s of IMU is taken as still. ``still``: the first ``vio.still_s`` seconds are taken
+    (up to ``START_SEARCH_S``). Without one (a moving start) it is an InputError that names ``--first-frame``,
+    ``--init groundtruth`` and ``--init still`` (there is no visual-inertial initialisation from motion); a sequence
+    with under 0.2 s of IMU is taken as still. ``still``: the first ``vio.still_s`` seconds are taken
     as still, whatever the IMU says. ``groundtruth``: the true state (an evaluation aid; needs ground truth)."""
     from backend.imu_only import still_duration_s, still_start
     if cfg.init == "groundtruth":
@@ -627,10 +634,10 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
     if span_s < 0.2:               # too little IMU to tell (a tiny sequence): take what there is as still
         return still_start(samples, int(t0_ns), max(span_s, 0.0), estimate_gyro_bias=True), "still"
     if still_s < min(cfg.vio.still_s, span_s) - 0.1 - 1e-9 or still_s == 0.0:
-        log.warning("%s: no still start in the IMU from the first frame used (%d): the body moves within %g s; "
-                    "starting as if still (level, at rest), which a moving start makes wrong: start at a still frame "
-                    "(--first-frame), or pass --init groundtruth (an evaluation aid)", seq.path, t0_ns, cfg.vio.still_s)
-        return still_start(samples, int(t0_ns), min(cfg.vio.still_s, span_s), estimate_gyro_bias=False), "still_assumed"
+        raise InputError(f"no still start in the IMU from the first frame used ({t0_ns}): the body moves within "
+                         f"{cfg.vio.still_s:g} s, and a visual-inertial initialisation from a moving start is not "
+                         f"implemented; start at a still frame (--first-frame), or pass --init groundtruth (an "
+                         f"evaluation aid) or --init still (take the start as still anyway)", seq.path)
     return still_start(samples, int(t0_ns), still_s, estimate_gyro_bias=True), "still"
 
 

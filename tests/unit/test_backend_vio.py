@@ -29,9 +29,11 @@ def _true_constraint(scene, t0, t1, n=100):
     return TwoViewConstraint(T[:3, :3], T[:3, 3] / np.linalg.norm(T[:3, 3]), n)
 
 
-@pytest.mark.parametrize("smoother", ["isam2", "fixed_lag"])
-def test_exact_constraints_track_the_closed_form_motion(smoother):
-    scene, s, cam = _setup(config=VioConfig(smoother=smoother, lag_s=1.0))
+@pytest.mark.parametrize("smoother,prior", [("isam2", "diagonal"), ("fixed_lag", "diagonal"),
+                                            ("windowed", "diagonal"), ("windowed", "joint")])
+def test_exact_constraints_track_the_closed_form_motion(smoother, prior):
+    """Windowed: 1 s windows over 3 s, two restarts (with either prior)."""
+    scene, s, cam = _setup(config=VioConfig(smoother=smoother, lag_s=1.0, window_s=1.0, window_prior=prior))
     for k in range(1, len(cam)):
         s.add_frame(int(cam[k]), _true_constraint(scene, cam[k - 1], cam[k]))
     est = s.estimate()
@@ -93,3 +95,15 @@ def test_rotation_only_results_add_a_factor_and_are_not_failures():
     c = _true_constraint(scene, cam[0], cam[1])
     s2.add_frame(int(cam[1]), TwoViewConstraint(c.R_cam0_cam1 @ so3_exp([0, 0.4, 0]), None, 100))
     assert s2.gated_out == 1 and s2.tracking_failures == 1
+
+
+def test_imu_noise_and_walk_scales_multiply_the_data_densities():
+    s = VioSmoother(VioConfig(gyro_noise_scale=20, accel_noise_scale=40, gyro_walk_scale=10, accel_walk_scale=0.5),
+                    NOISE, T_BC)
+    n = s.noise
+    assert n.gyro_noise_density == pytest.approx(20 * NOISE.gyro_noise_density, rel=1e-12)
+    assert n.accel_noise_density == pytest.approx(40 * NOISE.accel_noise_density, rel=1e-12)
+    assert n.gyro_random_walk == pytest.approx(10 * NOISE.gyro_random_walk, rel=1e-12)
+    assert n.accel_random_walk == pytest.approx(0.5 * NOISE.accel_random_walk, rel=1e-12)
+    with pytest.raises(BackendError, match="window_prior"):
+        VioConfig(window_prior="full")

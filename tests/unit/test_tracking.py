@@ -1,0 +1,78 @@
+"""frontend.tracking: KLT tracks move with the image to sub-pixel accuracy, keep their ids, end outside the keep
+mask, and new ones respect the spacing and the cap."""
+
+import cv2
+import numpy as np
+import pytest
+
+from frontend.errors import FrontendError
+from frontend.tracking import KltConfig, KltTracker
+
+F = 450.0
+
+
+def _texture(seed: int = 0, hw=(240, 320)) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    img = cv2.GaussianBlur(rng.uniform(0, 255, hw).astype(np.float32), (0, 0), 2.0)
+    return cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+
+
+def _shift(img: np.ndarray, dx: float, dy: float) -> np.ndarray:
+    return cv2.warpAffine(img, np.float32([[1, 0, dx], [0, 1, dy]]), img.shape[::-1], flags=cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_REFLECT)
+
+
+def _undistort(px: np.ndarray) -> np.ndarray:       # a pinhole camera without distortion, centre (160, 120)
+    return (np.asarray(px, np.float64) - [160.0, 120.0]) / F
+
+
+def _grid(step: int = 30) -> np.ndarray:
+    ys, xs = np.mgrid[30:210:step, 30:290:step]
+    return np.c_[xs.ravel(), ys.ravel()].astype(np.float32)
+
+
+def test_tracks_follow_a_subpixel_shift_and_keep_their_ids():
+    img0 = _texture()
+    img1 = _shift(img0, 2.3, -1.7)
+    t = KltTracker(KltConfig(max_tracks=500, min_distance_px=10), _undistort, F)
+    ids0, p0 = t.step(img0, _grid())
+    ids1, p1 = t.step(img1, np.zeros((0, 2), np.float32))
+    assert len(ids0) == len(_grid()) and np.array_equal(ids0, np.arange(len(ids0)))
+    assert len(ids1) >= 0.9 * len(ids0)
+    common, a, b = np.intersect1d(ids0, ids1, return_indices=True)
+    err = np.linalg.norm(p1[b] - p0[a] - [2.3, -1.7], axis=1)
+    assert np.median(err) < 0.05 and err.max() < 0.3
+
+
+def test_the_mask_ends_tracks_and_spacing_and_cap_hold():
+    img0 = _texture(1)
+    t = KltTracker(KltConfig(max_tracks=20, min_distance_px=40), _undistort, F)
+    ids, p = t.step(img0, _grid(20))
+    assert len(ids) == 20                                            # the cap
+    d = np.linalg.norm(p[:, None] - p[None], axis=2) + np.eye(len(p)) * 1e9
+    assert d.min() >= 40 - 1e-6                                      # the spacing
+    mask = np.zeros(img0.shape, bool)
+    mask[:, :160] = True                                             # keep the left half only
+    ids2, p2 = t.step(_shift(img0, 1.0, 0.0), np.zeros((0, 2), np.float32), mask)
+    left = p[:, 0] + 1.0 < 159
+    assert set(ids2.tolist()) == set(ids[left].tolist()) and np.all(p2[:, 0] < 160)
+    t2 = KltTracker(KltConfig(max_tracks=20, min_distance_px=40, mask_ends_tracks=False), _undistort, F)
+    ids3, _ = t2.step(img0, _grid(20))
+    ids4, _ = t2.step(_shift(img0, 1.0, 0.0), np.zeros((0, 2), np.float32), mask)
+    assert len(ids4) >= 0.9 * len(ids3)                              # the mask only seeds: tracks live on
+
+
+def test_a_track_that_does_not_come_back_ends():
+    img0 = _texture(2)
+    t = KltTracker(KltConfig(max_tracks=200, min_distance_px=10), _undistort, F)
+    ids, _ = t.step(img0, _grid())
+    ids2, _ = t.step(_texture(3), np.zeros((0, 2), np.float32))      # an unrelated image: nothing tracks
+    assert len(ids2) <= 0.1 * len(ids)
+
+
+def test_bad_image_and_config_are_errors():
+    t = KltTracker(KltConfig(), _undistort, F)
+    with pytest.raises(FrontendError, match="uint8"):
+        t.step(np.zeros((10, 10), np.float32), np.zeros((0, 2)))
+    with pytest.raises(FrontendError):
+        KltConfig(max_tracks=0)
