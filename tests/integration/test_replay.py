@@ -110,3 +110,19 @@ def test_init_groundtruth_without_groundtruth_is_an_error(euroc_micro: Path, tmp
                         "--init", "groundtruth", "--out", str(tmp_path / "o")], capture_output=True, text=True)
     assert r.returncode == 2
     assert r.stderr.strip().splitlines()[-1].startswith("error: ") and "--init groundtruth needs" in r.stderr
+
+
+def test_a_moving_start_is_a_clear_error_that_names_the_ways_out(replay: Path, tmp_path: Path):
+    """init auto from a frame in flight (8 s: after the take-off): no still start, no visual-inertial initialisation
+    from motion, so an error (exit 2) naming --first-frame and --init groundtruth; nothing is written."""
+    r = subprocess.run([sys.executable, "-m", "ldyno.cli", "run", "--quiet", "--dataset", "euroc", "--path",
+                        str(replay), "--first-frame", "160", "--max-frames", "20", "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2, r.stderr[-500:]
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.startswith("error: ") and "no still start" in last
+    assert "--first-frame" in last and "--init groundtruth" in last
+    assert not (tmp_path / "o").exists()
+    ok = _run("--dataset", "euroc", "--path", str(replay), "--first-frame", "160", "--max-frames", "20",
+              "--init", "groundtruth", "--out", str(tmp_path / "gt"))
+    assert ok["init"] == "groundtruth" and ok["frames"] == 20
