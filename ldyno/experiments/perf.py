@@ -15,6 +15,10 @@ over repeats with sibling ``_min`` / ``_max`` keys:
 * ``e2e_fps_synthetic`` / ``e2e_fps_euroc`` — the whole :func:`run_sequence` (ORB, learned mask, VIO,
   752×480, image decode and every per-frame evaluation figure included): frames / wall seconds, in this
   process (torch already imported; the checkpoint load is inside the timing);
+* ``e2e_fps_replay`` — the same, once, over a whole replay of a real flight (``--replay DIR``, or ``--replay-from
+  SEQ`` to render ``synth --replay SEQ`` into the cache first: 2 895 frames for the shared V1_01), all defaults;
+  with ``backend_ms_p99_replay``, ``ate_rmse_m_replay`` and the backend median / p99 over the first and the last
+  500 frames (``backend_ms_first500`` …: the cost must not grow with the sequence);
 * ``backend_ms`` — the VIO's per-frame time (``backend_ms_per_frame`` of those runs, default smoother),
   and ``backend_ms_fixed_lag`` from a run with the fixed-lag smoother at ``lag_s`` = 2 s;
 * ``train_samples_per_s`` — training windows/s through ``ldyno.training``'s own batch loop
@@ -76,6 +80,9 @@ class PerfConfig:
                                            #   when their weights / package are there)
     keep_ratio: float = 0.51               # kept area of the frontend mask
     euroc: Optional[str] = None            # EuRoC sequence folder (None: no EuRoC figures)
+    replay: Optional[str] = None           # a rendered replay (synth --replay) for e2e_fps_replay (None: see next)
+    replay_from: Optional[str] = None      # EuRoC folder to render a replay of into the cache (None with replay
+                                           #   None: no replay figures)
     checkpoint: Optional[str] = None       # learned mask weights (None: the shipped one, else untrained)
     superpoint_weights: Optional[str] = None  # superpoint_v1.pth (SuperPoint is timed only with it)
     cache: Optional[str] = None            # where synthetic sequences are rendered (None: pipeline cache/perf)
@@ -299,6 +306,42 @@ def bench_e2e(cfg: PerfConfig, seq, dataset: str, checkpoint: Path, label: str) 
     return out, recs
 
 
+def replay_sequence(cfg: PerfConfig, root: Path) -> Optional[Path]:
+    """The replay to time: ``cfg.replay``, or ``synth --replay cfg.replay_from`` rendered once into ``root``."""
+    if cfg.replay:
+        return Path(cfg.replay)
+    if not cfg.replay_from:
+        return None
+    from ldyno.data.synthetic.replay import ReplayConfig, generate_replay
+    out = root / f"replay_{Path(cfg.replay_from).name}"
+    if not (out / "synth.yaml").is_file():
+        _log(f"rendering the replay of {cfg.replay_from} into {out} (once)")
+        generate_replay(ReplayConfig(source=str(cfg.replay_from)), out)
+    return out
+
+
+def bench_e2e_replay(cfg: PerfConfig, path: Path, checkpoint: Path) -> dict:
+    """One default run (learned mask, VIO, init auto) over the whole replay: fps, backend cost, ATE."""
+    from ldyno.data import open_sequence
+    from ldyno.pipeline import RunConfig, run_sequence, trajectory_scores
+    seq = open_sequence("euroc", path)
+    run_cfg = RunConfig(dataset="euroc", path=str(path), checkpoint=str(checkpoint))
+    a = time.perf_counter()
+    res = run_sequence(seq, run_cfg, progress=False, record_frames=True)
+    wall = time.perf_counter() - a
+    rec = res.record
+    ms = np.asarray([f.backend_ms for f in res.frames], np.float64)
+    out = {"e2e_fps_replay": rec["frames"] / wall, "e2e_replay_frames": rec["frames"], "e2e_replay_s": wall,
+           "replay": str(path), "backend_ms_replay": float(np.median(ms)),
+           "backend_ms_p99_replay": float(np.percentile(ms, 99)),
+           "smoother_resets_replay": rec.get("smoother_resets"),
+           "ate_rmse_m_replay": trajectory_scores(res).get("ate_rmse_m")}
+    for name, part in (("first500", ms[:500]), ("last500", ms[-500:])):
+        out[f"backend_ms_{name}"] = float(np.median(part))
+        out[f"backend_ms_p99_{name}"] = float(np.percentile(part, 99))
+    return out
+
+
 def bench_backend_fixed_lag(cfg: PerfConfig, seq, dataset: str, checkpoint: Path) -> dict:
     from backend.vio import VioConfig
     from ldyno.pipeline import RunConfig
@@ -418,6 +461,12 @@ def measure(cfg: PerfConfig) -> dict[str, Any]:
         else:
             result.update(stats([], "e2e_fps_euroc"))
         result.update(stats(backend, "backend_ms"))
+        replay = replay_sequence(cfg, root)
+        if replay is not None:
+            result.update(_timed("e2e_replay", lambda: bench_e2e_replay(cfg, replay, ckpt), sections))
+        else:
+            result.update(e2e_fps_replay=None, backend_ms_p99_replay=None)
+            result["notes"].append("no --replay / --replay-from: replay figures are null")
         result["backend_source"] = ("euroc" if euroc is not None else "synthetic") + " e2e runs, default smoother"
         result.update(_timed("train", lambda: bench_train(cfg, syn), sections))
         if cfg.memory:
@@ -441,6 +490,7 @@ def table(r: dict[str, Any]) -> str:
              f"render_fps            {f(r['render_fps'])}",
              f"attention ms 1 thread {f(r['attention_ms_1thread'])}   all threads {f(r['attention_ms_all_threads'])}",
              f"e2e fps synthetic     {f(r['e2e_fps_synthetic'])}   euroc {f(r['e2e_fps_euroc'])}",
+             f"e2e fps replay        {f(r.get('e2e_fps_replay'))}   backend p99 ms {f(r.get('backend_ms_p99_replay'))}",
              f"backend ms/frame      {f(r['backend_ms'], '{:.2f}')}",
              f"train samples/s       {f(r['train_samples_per_s'])}",
              f"peak RSS MB run       {f(r['peak_rss_mb_run'], '{:.0f}')}   train {f(r['peak_rss_mb_train'], '{:.0f}')}",
@@ -457,6 +507,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="few frames and repeats (smoke check, not for figures)")
     p.add_argument("--out", default="bench/perf.json", help="JSON file to write (default %(default)s)")
     p.add_argument("--euroc", default=None, help="EuRoC sequence folder for the EuRoC figures")
+    p.add_argument("--replay", default=None, help="a rendered replay (synth --replay) for e2e_fps_replay")
+    p.add_argument("--replay-from", default=None,
+                   help="EuRoC folder whose replay is rendered into the cache for e2e_fps_replay")
     p.add_argument("--checkpoint", default=None, help="learned-mask checkpoint (default: the shipped one)")
     p.add_argument("--superpoint-weights", default=None, help="time SuperPoint too, with these weights")
     p.add_argument("--detectors", default=None,
@@ -478,7 +531,11 @@ def config_from_args(args: argparse.Namespace) -> PerfConfig:
     if bad:
         raise InputError(f"unknown detector(s) {', '.join(bad)} (one of "
                          f"{', '.join(ALL_DETECTORS + OPTIONAL_DETECTORS)})")
+    for flag, v in (("--replay", args.replay), ("--replay-from", args.replay_from)):
+        if v and not Path(v).is_dir():
+            raise InputError(f"{flag}: folder does not exist", v)
     kw: dict[str, Any] = dict(width=args.width, height=args.height, detectors=dets, euroc=args.euroc,
+                              replay=args.replay, replay_from=args.replay_from,
                               checkpoint=args.checkpoint, superpoint_weights=args.superpoint_weights,
                               cache=args.cache, memory=not args.no_memory)
     for key in ("repeats", "synthetic_s", "long_s"):

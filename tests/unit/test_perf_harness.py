@@ -71,3 +71,18 @@ def test_child_peak_rss_is_the_childs_own(tmp_path):
     peak, wall, err = child_peak_rss_mb(["info", "--dataset", "euroc", "--path", str(tmp_path / "missing")])
     assert peak is not None and 5 < peak < 1000 and wall > 0
     assert "error:" in err                                          # the failing command's stderr comes back
+
+
+def test_e2e_replay_reports_fps_p99_and_the_first_and_last_frames(euroc_micro, tmp_path):
+    """bench_e2e_replay on a 2 s replay (41 frames): every frame timed, the percentiles ordered, the ATE scored."""
+    from ldyno.data.synthetic.replay import ReplayConfig, generate_replay
+    from ldyno.experiments.perf import PerfConfig, bench_e2e_replay, checkpoint_for
+    path = generate_replay(ReplayConfig(source=str(euroc_micro), duration_s=2.0), tmp_path / "rp", progress=False)
+    ckpt, _ = checkpoint_for(PerfConfig(), tmp_path)
+    r = bench_e2e_replay(PerfConfig(replay=str(path)), path, ckpt)
+    assert r["e2e_replay_frames"] == 41
+    assert abs(r["e2e_fps_replay"] - 41 / r["e2e_replay_s"]) < 1e-9
+    assert 0 < r["backend_ms_replay"] <= r["backend_ms_p99_replay"]
+    assert r["backend_ms_first500"] == r["backend_ms_last500"]          # fewer than 500 frames: the same ones
+    assert r["smoother_resets_replay"] == 0
+    assert 0 < r["ate_rmse_m_replay"] < 0.05                            # the still start: millimetres
