@@ -33,7 +33,8 @@ EPILOG_INFO = """examples:
   ldyno-vio info --dataset rosbag --path V1_01_easy.bag --calib camchain-imucam.yaml --imu-calib imu.yaml
 """
 EPILOG_PROXIES = """examples:
-  ldyno-vio proxies --dataset euroc --path SEQ --window-s 0.5 --init groundtruth --out proxies.csv
+  ldyno-vio proxies --dataset euroc --path SEQ --window-s 0.5 --out proxies.csv   # start states from the VIO
+  ldyno-vio proxies --dataset euroc --path SEQ --window-s 0.5 --init groundtruth --out proxies_gt.csv
 """
 EPILOG_TRAIN = """examples:
   ldyno-vio train --dataset synthetic --path /tmp/room --epochs 5 --out runs/room
@@ -115,8 +116,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_dataset(p)
     p.add_argument("--window-s", type=float, default=None,
                    help="back-to-back windows of this length (s); default: consecutive camera pairs")
-    p.add_argument("--init", choices=["groundtruth", "estimate"], default="groundtruth",
-                   help="start state of each window")
+    p.add_argument("--init", choices=["vio", "estimate", "groundtruth"], default="vio",
+                   help="start state of each window: vio = the project's VIO on the full image (own sensors); "
+                   "estimate = IMU-only from a still start (drifts); groundtruth = the truth (evaluation aid)")
     p.add_argument("--out", required=True, help="CSV file to write")
     p.add_argument("--force", action="store_true", help="replace an existing file")
     _add_common(p, out=False, seed=False)
@@ -222,8 +224,12 @@ def _cmd_proxies(args: argparse.Namespace) -> int:
     from ldyno.data.rosbag import bag_config_from_args
     from ldyno.proxies import write_proxies
     seq = open_sequence(args.dataset, args.path, bag_config_from_args(args))
-    n = write_proxies(seq, Path(args.out), window_s=args.window_s, init=args.init, force=args.force)
-    print(f"wrote {n} proxies to {args.out}")
+    n, err = write_proxies(seq, Path(args.out), window_s=args.window_s, init=args.init, force=args.force)
+    print(f"wrote {n} proxies (init {args.init}) to {args.out}")
+    if err is not None:
+        print(f"error against ground truth over {err['windows']} windows: translation mean "
+              f"{err['t_err_mean_m'] * 100:.3f} cm (median {err['t_err_median_m'] * 100:.3f} cm), rotation mean "
+              f"{err['r_err_mean_deg']:.4f} deg (median {err['r_err_median_deg']:.4f} deg)")
     return 0
 
 

@@ -18,6 +18,7 @@ from typing import Any, Optional
 
 import numpy as np
 
+from backend.imu import NavStateArrays
 from backend.vio import VioConfig
 from frontend.detectors import DetectorConfig
 from frontend.geometry import GeometryConfig
@@ -114,6 +115,7 @@ class RunResult:
     keep_cells: Optional[np.ndarray] = None  # (F,M,N) kept cells (learned/random)
     per_pair: list[dict] = field(default_factory=list)  # per frame pair figures (for debugging / plots)
     frames: Optional[list["FrameRecord"]] = None  # per frame, only with run_sequence(record_frames=True) (--viz)
+    states: Optional[NavStateArrays] = None  # vio: the smoother's states (pose, velocity, biases) at t_ns
 
 
 @dataclass(frozen=True)
@@ -534,7 +536,8 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
     return RunResult(record=rec, t_ns=np.asarray(t_est, np.int64), T_world_body=np.asarray(T_est),
                      gt_t_ns=gt_t, gt_T_world_body=gt_T, alignment=alignment,
                      scores=np.stack(scores_all) if scores_all else None,
-                     keep_cells=np.stack(cells_all) if cells_all else None, per_pair=per_pair, frames=frames_log)
+                     keep_cells=np.stack(cells_all) if cells_all else None, per_pair=per_pair, frames=frames_log,
+                     states=est if vio is not None else None)
 
 
 class _Tracks:

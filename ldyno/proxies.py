@@ -3,16 +3,19 @@
 Windows:
 - ``window_s=None``: consecutive camera pairs (consecutive ground-truth rows when the folder has no images);
 - ``window_s=W``: back-to-back windows, each end snapped to the reference timestamp nearest ``t0 + W``;
-  the reference is the ground truth's timestamps when the sequence has ground truth, else the camera's.
+  the reference is the camera's timestamps (the ground truth's only with ``init="groundtruth"`` or when the
+  folder has no images).
 Start state of each window (rotation, velocity, biases):
-- ``init="groundtruth"``: the ground truth, interpolated at ``t0`` (linear position/velocity/biases, slerp
-  rotation); velocity from finite differences of positions where the ground truth has none, zero biases
-  where it has none;
-- ``init="estimate"``: the states of an estimate over the reference timestamps. Pass one (e.g. the VIO
-  smoother's output) as ``estimate``; without it the IMU-only factor-graph baseline
-  (:func:`backend.imu_only.imu_only_trajectory`) is run from a still start (gravity from the mean
-  specific force over the first ``still_s`` seconds, zero biases) — honest but drifting, so prefer
-  ``groundtruth`` where there is one.
+- ``init="vio"`` (the robot's own sensors, preferred): the project's visual-inertial smoother run on the full
+  image (:func:`vio_estimate`: mask none, backend vio, init auto — a still start found in the IMU), its state
+  at each window start; needs images;
+- ``init="estimate"``: the states of an estimate over the reference timestamps. Pass one as ``estimate``;
+  without it the IMU-only factor-graph baseline (:func:`backend.imu_only.imu_only_trajectory`) is run from a
+  still start (gravity from the mean specific force over the first ``still_s`` seconds, zero biases) — honest
+  but drifting;
+- ``init="groundtruth"``: an evaluation aid, never a training default: the ground truth, interpolated at
+  ``t0`` (linear position/velocity/biases, slerp rotation); velocity from finite differences of positions
+  where the ground truth has none, zero biases where it has none.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ log = logging.getLogger(__name__)
 CSV_HEADER = "t0_ns,t1_ns,tx,ty,tz,qw,qx,qy,qz"
 MAX_GAP_PERIODS = 5  # an IMU spacing above this many nominal periods inside a window is an error
 STILL_S = 1.0        # still interval used by the still-start initialisation of init="estimate"
+INITS = ("vio", "estimate", "groundtruth")   # window start states (module docstring); the first is the default
 
 
 @dataclass(frozen=True)
@@ -100,9 +104,9 @@ def groundtruth_states(gt: GroundTruth, t_ns: np.ndarray, path) -> NavStateArray
                           accel_bias=lerp(gt.accel_bias, "accelerometer bias"))
 
 
-def _reference_times(seq: Sequence, window_s: float | None) -> np.ndarray:
+def _reference_times(seq: Sequence, window_s: float | None, init: str) -> np.ndarray:
     imu_t = seq.imu.t_ns
-    if seq.images is not None and (window_s is None or seq.groundtruth is None):
+    if seq.images is not None and (window_s is None or seq.groundtruth is None or init != "groundtruth"):
         t = np.asarray(seq.images.t_ns, dtype=np.int64)
         if t[0] < imu_t[0] or t[-1] > imu_t[-1]:
             raise InputError(f"IMU [{imu_t[0]}, {imu_t[-1]}] does not cover the image span [{t[0]}, {t[-1]}]",
@@ -151,11 +155,13 @@ def select_windows(ref_t_ns: np.ndarray, window_s: float | None) -> tuple[np.nda
 def sequence_proxies(seq: Sequence, *, window_s: float | None = None, init: str = "groundtruth",
                      estimate: NavStateArrays | None = None) -> ProxySet:
     """IMU relative-pose proxies of ``seq`` (see the module docstring for windows and start states)."""
-    if init not in ("groundtruth", "estimate"):
-        raise InputError(f"unknown --init '{init}' (groundtruth or estimate)")
+    if init not in INITS:
+        raise InputError(f"unknown --init '{init}' (one of {', '.join(INITS)})")
     if init == "groundtruth":
         gt = seq.require_groundtruth()
-    ref = _reference_times(seq, window_s)
+    if init == "vio" and estimate is None:
+        estimate = vio_estimate(seq)
+    ref = _reference_times(seq, window_s, init)
     t0, t1 = select_windows(ref, window_s)
     samples, noise = imu_samples_of(seq), imu_noise_of(seq)
     max_gap = max_gap_ns_of(seq)
@@ -178,6 +184,41 @@ def sequence_proxies(seq: Sequence, *, window_s: float | None = None, init: str 
         raise InputError(str(exc), _imu_file(seq)) from None
     return ProxySet(t0_ns=w.t0_ns, t1_ns=w.t1_ns, T_body0_body1=w.T_body0_body1, T_cam0_cam1=w.T_cam0_cam1,
                     cov_body=w.cov_body, rel6_cam=rel6(w.T_cam0_cam1))
+
+
+def vio_estimate(seq: Sequence, progress: bool = False) -> NavStateArrays:
+    """The project's own estimate of ``seq``: the visual-inertial smoother on the full image (mask none, ORB,
+    init auto: a still start found in the IMU; no ground truth is read), its states keyed by the camera
+    timestamps of the frames (the camera–IMU offset taken off)."""
+    from ldyno.pipeline import RunConfig, frame_times_imu, run_sequence
+    cfg = RunConfig(mask="none", backend="vio", init="auto")
+    images = seq.require_images()
+    res = run_sequence(seq, cfg, progress=progress)
+    st = res.states
+    offset_ns = int(frame_times_imu(images.t_ns[:1], cfg, seq)[0] - images.t_ns[0])
+    log.info("%s: VIO on the full image for the proxy start states: %d states, init %s",
+             seq.name, len(st.t_ns), res.record.get("init"))
+    return NavStateArrays(t_ns=st.t_ns - offset_ns, T_world_body=st.T_world_body, velocity=st.velocity,
+                          gyro_bias=st.gyro_bias, accel_bias=st.accel_bias)
+
+
+def proxy_errors(p: ProxySet, gt: GroundTruth) -> dict | None:
+    """Mean/median translation (m) and rotation (deg) error of the proxies' ``T_body0_body1`` against the ground
+    truth's relative body poses over the same windows (windows outside the ground truth left out); None when
+    no window is covered."""
+    te, re = [], []
+    for a, b, T in zip(p.t0_ns, p.t1_ns, p.T_body0_body1):
+        Ta, Tb = gt.interpolate_pose(int(a)), gt.interpolate_pose(int(b))
+        if Ta is None or Tb is None:
+            continue
+        truth = np.linalg.inv(Ta) @ Tb
+        te.append(float(np.linalg.norm(T[:3, 3] - truth[:3, 3])))
+        E = truth[:3, :3].T @ T[:3, :3]
+        re.append(float(np.degrees(np.arccos(np.clip((np.trace(E) - 1) / 2, -1.0, 1.0)))))
+    if not te:
+        return None
+    return {"windows": len(te), "t_err_mean_m": float(np.mean(te)), "t_err_median_m": float(np.median(te)),
+            "r_err_mean_deg": float(np.mean(re)), "r_err_median_deg": float(np.median(re))}
 
 
 def _estimate_states(seq, samples, noise, ref, t0, estimate, max_gap) -> NavStateArrays:
@@ -206,9 +247,10 @@ def proxies_csv_text(p: ProxySet) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_proxies(seq: Sequence, out_csv: str | Path, window_s: float | None = None, init: str = "groundtruth",
-                  force: bool = False) -> int:
-    """Compute the proxies of ``seq`` and write them (body frame) to ``out_csv``; returns their count."""
+def write_proxies(seq: Sequence, out_csv: str | Path, window_s: float | None = None, init: str = "vio",
+                  force: bool = False) -> tuple[int, dict | None]:
+    """Compute the proxies of ``seq`` and write them (body frame) to ``out_csv``; returns their count and their
+    error against the ground truth (:func:`proxy_errors`; None without ground truth)."""
     out_csv = Path(out_csv)
     if out_csv.is_dir():
         raise InputError("is a folder, expected a CSV file path", out_csv)
@@ -216,4 +258,5 @@ def write_proxies(seq: Sequence, out_csv: str | Path, window_s: float | None = N
         raise InputError("file exists (use --force to replace it)", out_csv)
     proxies = sequence_proxies(seq, window_s=window_s, init=init)
     atomic_write_text(out_csv, proxies_csv_text(proxies))
-    return len(proxies)
+    errors = proxy_errors(proxies, seq.groundtruth) if seq.groundtruth is not None else None
+    return len(proxies), errors
