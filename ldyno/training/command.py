@@ -13,8 +13,17 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dataset", choices=DATASETS, required=True, help="data set format")
     p.add_argument("--path", action="append", required=True, help="sequence folder (repeatable)")
     p.add_argument("--epochs", type=int, default=None, help="total epochs (default from config: 10)")
-    p.add_argument("--objective", choices=["pose", "pose+consistency"], default=None,
-                   help="loss: the paper's pose MSE, or pose MSE + per-cell consistency BCE (default)")
+    p.add_argument("--val-path", action="append", default=[],
+                   help="validation sequence folder (repeatable; synthetic with dynamic masks): the mask metric "
+                   "that picks the epoch written to RUN/best.pt")
+    p.add_argument("--objective", choices=["pose", "pose+consistency", "consistency"], default=None,
+                   help="loss: the paper's pose MSE, pose MSE + per-cell consistency BCE (default), or the BCE alone")
+    p.add_argument("--proxy-init", choices=["vio", "estimate", "groundtruth"], default=None,
+                   help="proxy start states: vio (default; the project's VIO on the full image), estimate "
+                   "(IMU-only from a still start), groundtruth (an evaluation aid)")
+    p.add_argument("--lr", type=float, default=None, help="AdamW learning rate (default from config: 1e-3)")
+    p.add_argument("--estimate-cache", default=None,
+                   help="folder caching the VIO start states per sequence (default RUN/proxy_start_states)")
     p.add_argument("--batch-size", type=int, default=None, help="windows per step (per process)")
     p.add_argument("--window", type=int, default=None, help="frames per training window")
     p.add_argument("--resume", action="store_true", help="continue RUN/checkpoint.pt (same config required)")
@@ -33,9 +42,11 @@ def train_from_args(args: argparse.Namespace):
     if args.resume and args.force:
         raise InputError("--resume and --force exclude each other")
     overrides = {k: v for k, v in (("epochs", args.epochs), ("objective", args.objective), ("seed", args.seed),
-                                   ("batch_size", args.batch_size), ("window", args.window)) if v is not None}
+                                   ("batch_size", args.batch_size), ("window", args.window),
+                                   ("proxy_init", args.proxy_init), ("lr", args.lr)) if v is not None}
     cfg = config_from_sources(load_yaml(args.config) if args.config else None, overrides,
                               source=args.config or "config")
     sequences = [open_sequence(args.dataset, p, bag_config_from_args(args)) for p in args.path]
+    vals = [open_sequence("synthetic", p) for p in args.val_path]
     return train(cfg, sequences, args.out, resume=args.resume, force=args.force, device=args.device,
-                 progress=not args.quiet)
+                 progress=not args.quiet, val_sequences=vals, estimate_cache=args.estimate_cache)

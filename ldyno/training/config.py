@@ -40,7 +40,8 @@ class TrainConfig:
     """Everything `ldyno-vio train` needs besides the data paths and the output folder."""
 
     model: ModelConfig = field(default_factory=ModelConfig)   # network shape (stored in the checkpoint)
-    objective: Literal["pose", "pose+consistency"] = "pose+consistency"  # loss (default chosen by measurement)
+    objective: Literal["pose", "pose+consistency", "consistency"] = "pose+consistency"  # loss: the paper's pose
+                                  #   MSE, + the per-cell consistency BCE, or the BCE alone (PoseNet untrained)
     epochs: int = 10              # total epochs (a resumed run continues up to this number)
     window: int = 5               # frames per training window (window − 1 relative poses)
     window_stride: int = 1        # step between the first frames of consecutive training windows
@@ -50,7 +51,12 @@ class TrainConfig:
     beta: float = 1.0             # rotation weight in the pose MSE (both terms in model output units)
     consistency_weight: float = 2.0  # weight of the per-cell BCE term (objective pose+consistency)
     val_fraction: float = 0.2     # last fraction (by time) of each sequence kept for validation
-    proxy_init: Literal["auto", "groundtruth", "estimate"] = "auto"  # IMU proxy windows start state; auto: GT if present
+    proxy_init: Literal["vio", "estimate", "groundtruth"] = "vio"  # IMU proxy windows' start state: vio = the
+                                  #   project's VIO on the full image (own sensors; ldyno.proxies.vio_estimate);
+                                  #   estimate = IMU-only from a still start (drifts); groundtruth = the truth
+                                  #   (an evaluation aid, never the default)
+    val_keep_ratio: float = 0.51  # validation mask metric (--val-path sequences): the mask's kept area, as run's
+    val_smoothing: float = 0.9    # ... and its attention smoothing (run's attention_smoothing default)
     seed: int = 0                 # seeds weights, data order and augmentation
     augment: AugmentConfig = field(default_factory=AugmentConfig)          # photometric augmentation
     consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)  # consistency labels
@@ -64,6 +70,8 @@ class TrainConfig:
             raise InputError("train.epochs, batch_size and window_stride must be >= 1")
         if self.consistency.label_gap < 1:
             raise InputError(f"train.consistency.label_gap must be >= 1, got {self.consistency.label_gap}")
+        if not 0.0 < self.val_keep_ratio <= 1.0 or not 0.0 <= self.val_smoothing < 1.0:
+            raise InputError("train.val_keep_ratio must be in (0, 1] and train.val_smoothing in [0, 1)")
         if not 0.0 < self.val_fraction < 1.0:
             raise InputError(f"train.val_fraction must be in (0, 1), got {self.val_fraction}")
         return self

@@ -31,6 +31,9 @@ class SequenceData:
                                        # k+1 (matched with frame max(0, k+1−label_gap))
     cell_weight: np.ndarray | None     # (F−1, M, N) float32: 1 where a cell has labelled matches, else
                                        # ConsistencyConfig.unlabelled_weight
+    label_counts: dict | None = None   # labelled matches vs the renderer's dynamic mask (a report, never a target):
+                                       # {inconsistent_dynamic, inconsistent_static, consistent_dynamic,
+                                       #  consistent_static}; None without labels or dynamic masks
 
 
 def resize_frame(img: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -40,15 +43,30 @@ def resize_frame(img: np.ndarray, width: int, height: int) -> np.ndarray:
     return cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA)
 
 
-def load_sequence_data(seq: Sequence, cfg: TrainConfig, *, progress: bool = False) -> SequenceData:
-    """Decode every frame once, resize it to the model input, and build targets (and labels if needed)."""
+def uses_labels(cfg: TrainConfig) -> bool:
+    return cfg.objective in ("pose+consistency", "consistency")
+
+
+def label_precision_recall(counts: dict) -> dict:
+    """Precision (inconsistent matches that are on moving objects) and recall (matches on moving objects that are
+    labelled inconsistent) of the consistency labels, from summed :attr:`SequenceData.label_counts`."""
+    tp, fp, fn = counts["inconsistent_dynamic"], counts["inconsistent_static"], counts["consistent_dynamic"]
+    return {"label_precision": tp / (tp + fp) if tp + fp else None, "label_recall": tp / (tp + fn) if tp + fn else None,
+            **counts}
+
+
+def load_sequence_data(seq: Sequence, cfg: TrainConfig, *, progress: bool = False, estimate=None) -> SequenceData:
+    """Decode every frame once, resize it to the model input, and build targets (and labels if needed).
+    ``estimate``: the proxies' start states (cfg.proxy_init "vio"/"estimate"), None = computed here."""
     images = seq.require_images()
     if len(images) < cfg.window + 1:
         raise InputError(f"sequence has {len(images)} frames; training needs at least {cfg.window + 1}", seq.path)
     mc = cfg.model
-    proxy6 = proxy_rel6(seq, cfg.proxy_init).astype(np.float32)
+    proxy6 = proxy_rel6(seq, cfg.proxy_init, estimate).astype(np.float32)
     gt6 = groundtruth_rel6(seq)
-    want_labels = cfg.objective == "pose+consistency"
+    want_labels = uses_labels(cfg)
+    counts = dict.fromkeys(("inconsistent_dynamic", "inconsistent_static", "consistent_dynamic",
+                            "consistent_static"), 0) if want_labels and images.has_dynamic_mask else None
     cc = cfg.consistency
     orb = create_detector("orb", DetectorConfig(max_keypoints=cc.orb_features)) if want_labels else None
     frames = np.empty((len(images), mc.input_height, mc.input_width), np.uint8)
@@ -70,11 +88,33 @@ def load_sequence_data(seq: Sequence, cfg: TrainConfig, *, progress: bool = Fals
                 t, w = cell_labels(k0, k1, seq.camera, rel6_from_T(T), mc.grid_shape, cc)
                 targets.append(t)
                 weights.append(w)
+                if counts is not None and len(k1):
+                    _count_labels(counts, k0, k1, seq, rel6_from_T(T), i, src, cc)
             recent.append(cur)
     return SequenceData(name=seq.name, frames=frames, proxy6=proxy6,
                         gt6=None if gt6 is None else gt6.astype(np.float32),
                         cell_target=np.stack(targets) if want_labels else None,
-                        cell_weight=np.stack(weights) if want_labels else None)
+                        cell_weight=np.stack(weights) if want_labels else None, label_counts=counts)
+
+
+def _count_labels(counts: dict, k0: np.ndarray, k1: np.ndarray, seq: Sequence, rel6: np.ndarray, i: int, src: int,
+                  cc) -> None:
+    """Add frame ``i``'s labelled matches to ``counts``; a match is dynamic when either end lies on the
+    renderer's dynamic mask (frame ``src`` / frame ``i``)."""
+    from frontend.detectors import keypoint_pixels
+    from ldyno.training.consistency import epipolar_error_px
+    cam = seq.camera
+    err = epipolar_error_px(cam.undistort_points(k0), cam.undistort_points(k1), rel6, cam.fx, cc.min_translation_m)
+    dyn = np.zeros(len(k1), bool)
+    for kp, f in ((k0, src), (k1, i)):
+        m = seq.images.load_dynamic_mask(f).astype(bool)
+        r, c = keypoint_pixels(kp, m.shape)
+        dyn |= m[r, c]
+    inc, con = err > cc.inconsistent_px, err < cc.consistent_px
+    counts["inconsistent_dynamic"] += int((inc & dyn).sum())
+    counts["inconsistent_static"] += int((inc & ~dyn).sum())
+    counts["consistent_dynamic"] += int((con & dyn).sum())
+    counts["consistent_static"] += int((con & ~dyn).sum())
 
 
 def split_windows(data: list[SequenceData], cfg: TrainConfig) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:

@@ -25,7 +25,8 @@ from ldyno.model.net import LdynoNet
 from ldyno.outdir import atomic_write_bytes, atomic_write_text
 from ldyno.training import ddp
 from ldyno.training.config import TrainConfig
-from ldyno.training.dataset import SequenceData, load_sequence_data, make_batch, photometric_augment, split_windows
+from ldyno.training.dataset import (SequenceData, label_precision_recall, load_sequence_data, make_batch,
+                                    photometric_augment, split_windows)
 from ldyno.training.geometry import pose_errors
 from ldyno.training.losses import consistency_loss, pose_loss
 
@@ -35,8 +36,11 @@ CHECKPOINT = "checkpoint.pt"
 LOG_CSV = "train_log.csv"
 CONFIG_YAML = "config.yaml"
 LOSS_PNG = "loss.png"
+BEST_CHECKPOINT = "best.pt"
+ESTIMATE_CACHE = "proxy_start_states"   # RUN/<this>/: the VIO estimates behind the proxies (cfg.proxy_init vio)
 LOG_COLUMNS = ("epoch", "train_loss", "val_loss", "val_pose_loss", "val_consistency_loss",
-               "t_err_proxy_m", "r_err_proxy_deg", "t_err_gt_m", "r_err_gt_deg", "seconds")
+               "t_err_proxy_m", "r_err_proxy_deg", "t_err_gt_m", "r_err_gt_deg",
+               "val_dynamic_keypoint_ratio", "val_full_dynamic_ratio", "best", "seconds")
 RESUMABLE_KEYS = ("epochs",)   # the only config keys a --resume may change
 
 
@@ -79,7 +83,8 @@ def _run_batches(model, data, windows, cfg: TrainConfig, device, *, train: bool,
     """One pass over ``windows``; returns summed losses and per-pair predictions (validation)."""
     sums = {"loss": 0.0, "pose": 0.0, "cons": 0.0, "n": 0}
     preds, proxies, gts = [], [], []
-    use_cons = cfg.objective == "pose+consistency"
+    use_cons = cfg.objective in ("pose+consistency", "consistency")
+    use_pose = cfg.objective in ("pose", "pose+consistency")
     for i in range(0, len(windows), cfg.batch_size):
         batch = make_batch(data, windows[i:i + cfg.batch_size], cfg.window)
         frames = batch["frames"]
@@ -91,7 +96,7 @@ def _run_batches(model, data, windows, cfg: TrainConfig, device, *, train: bool,
             lp = pose_loss(out.pose, proxy, cfg.model, cfg.beta)
             lc = (consistency_loss(out.logits, batch["cell_target"].to(device), batch["cell_weight"].to(device))
                   if use_cons else torch.zeros((), device=device))
-            loss = lp + cfg.consistency_weight * lc
+            loss = (lp if use_pose else 0.0) + cfg.consistency_weight * lc
             if not torch.isfinite(loss):
                 raise FloatingPointError(f"loss became {loss.item()} (pose {lp.item()}, consistency {lc.item()})")
         if train:
@@ -130,24 +135,35 @@ def _plot(out: Path) -> None:
 
 
 def train(cfg: TrainConfig, sequences: Seq[Sequence], out: str | Path, *, resume: bool = False,
-          force: bool = False, device: str = "auto", progress: bool = True) -> TrainResult:
+          force: bool = False, device: str = "auto", progress: bool = True,
+          val_sequences: Seq[Sequence] = (), estimate_cache: str | Path | None = None) -> TrainResult:
     """Train LdynoNet on ``sequences`` supervised by their IMU proxies; write RUN/checkpoint.pt (every epoch,
     atomically), RUN/train_log.csv, RUN/config.yaml and RUN/loss.png. Under ``torchrun`` (WORLD_SIZE > 1)
-    each process trains on its shard with DDP and rank 0 writes the files."""
+    each process trains on its shard with DDP and rank 0 writes the files.
+
+    ``val_sequences`` (synthetic, with dynamic masks): the mask metric of :mod:`ldyno.training.validation`
+    after every epoch; the epoch with the lowest one is also written to RUN/best.pt (without them: the lowest
+    val_loss). ``estimate_cache``: folder for the VIO start states of the proxies (default RUN/proxy_start_states).
+    The sequences' records (name, synth.yaml) go into the checkpoint; test data (ldyno/splits.py) is refused."""
     cfg = cfg.validate()
     out = Path(out)
     info = ddp.dist_info_from_env()
     dev = ddp.resolve_device(device, info)
     ddp.init_distributed(info, dev)
     try:
-        return _train(cfg, sequences, out, resume, force, dev, info, progress)
+        return _train(cfg, sequences, out, resume, force, dev, info, progress, list(val_sequences), estimate_cache)
     finally:
         ddp.shutdown(info)
 
 
-def _train(cfg, sequences, out, resume, force, dev, info, progress) -> TrainResult:
+def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequences, estimate_cache) -> TrainResult:
     if not sequences:
         raise InputError("no sequences to train on")
+    from ldyno.training.provenance import check_split, sequence_record
+    train_records = [sequence_record(s) for s in sequences]
+    val_records = [sequence_record(s) for s in val_sequences]
+    check_split(train_records, "train")
+    check_split(val_records, "validation")
     ckpt = _prepare_out(out, cfg, resume, force, info)
     torch.manual_seed(cfg.seed)
     if ckpt is not None:
@@ -162,7 +178,18 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress) -> TrainResu
         opt.load_state_dict(ckpt["optimizer"])
         rows = list(ckpt.get("log", []))
         start = int(ckpt["epoch"])
-    data: list[SequenceData] = [load_sequence_data(s, cfg, progress=progress and info.is_main) for s in sequences]
+    cache = Path(estimate_cache) if estimate_cache is not None else out / ESTIMATE_CACHE
+    data: list[SequenceData] = [
+        load_sequence_data(s, cfg, progress=progress and info.is_main,
+                           estimate=cached_vio_estimate(s, cache) if cfg.proxy_init == "vio" else None)
+        for s in sequences]
+    counts = [d.label_counts for d in data if d.label_counts is not None]
+    label_quality = label_precision_recall({k: sum(c[k] for c in counts) for k in counts[0]}) if counts else None
+    if label_quality is not None and info.is_main:
+        log.info("consistency labels vs the renderer's dynamic masks: precision %s, recall %s",
+                 _fmt(label_quality["label_precision"]), _fmt(label_quality["label_recall"]))
+    from ldyno.training.validation import load_validation_sequence, mask_metric
+    vals = [load_validation_sequence(s, cfg) for s in val_sequences]
     train_w, val_w = split_windows(data, cfg)
     per_rank = len(train_w) // info.world_size
     if per_rank == 0:
@@ -191,7 +218,7 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress) -> TrainResu
         va = _run_batches(model, data, val_w, cfg, dev, train=False)
         row = {"epoch": epoch + 1, "train_loss": float(tot[0] / tot[1]),
                "val_loss": va["loss"] / va["n"], "val_pose_loss": va["pose"] / va["n"],
-               "val_consistency_loss": (va["cons"] / va["n"]) if cfg.objective == "pose+consistency" else None}
+               "val_consistency_loss": (va["cons"] / va["n"]) if cfg.objective != "pose" else None}
         pred, prox = np.concatenate(va["preds"]), np.concatenate(va["proxies"])
         te, re = pose_errors(pred, prox)
         row["t_err_proxy_m"], row["r_err_proxy_deg"] = float(te.mean()), float(re.mean())
@@ -200,22 +227,62 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress) -> TrainResu
             row["t_err_gt_m"], row["r_err_gt_deg"] = float(te.mean()), float(re.mean())
         else:
             row["t_err_gt_m"] = row["r_err_gt_deg"] = None
+        if vals:
+            row.update(mask_metric(model, vals, cfg, dev))
+            row.pop("val_kept_keypoints")
+        key = "val_dynamic_keypoint_ratio" if vals else "val_loss"
+        best_before = min((r[key] for r in rows if r.get(key) is not None), default=None)
+        row["best"] = int(best_before is None or row[key] < best_before)
         row["seconds"] = time.perf_counter() - t0
         rows.append(row)
         if info.is_main:
             payload = {"model_config": to_dict(cfg.model), "train_config": to_dict(cfg),
                        "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-                       "optimizer": opt.state_dict(), "epoch": epoch + 1, "log": rows}
-            atomic_write_bytes(out / CHECKPOINT, checkpoint_bytes(payload))
+                       "optimizer": opt.state_dict(), "epoch": epoch + 1, "log": rows,
+                       "selection": key, "trained_on": train_records, "validated_on": val_records,
+                       "label_quality": label_quality}
+            blob = checkpoint_bytes(payload)
+            atomic_write_bytes(out / CHECKPOINT, blob)
+            if row["best"]:
+                atomic_write_bytes(out / BEST_CHECKPOINT, blob)
             _write_log(out, rows)
             _plot(out)
             bar.write(f"epoch {epoch + 1}/{cfg.epochs}: train {row['train_loss']:.4f}  val {row['val_loss']:.4f}"
-                      f"  t_err {row['t_err_proxy_m'] * 100:.2f} cm  r_err {row['r_err_proxy_deg']:.3f} deg")
+                      f"  t_err {row['t_err_proxy_m'] * 100:.2f} cm  r_err {row['r_err_proxy_deg']:.3f} deg"
+                      + (f"  val dynamic ratio {row['val_dynamic_keypoint_ratio']:.3f} (full image "
+                         f"{row['val_full_dynamic_ratio']:.3f})" if vals else "") + ("  best" if row["best"] else ""))
     bar.close()
     ddp.barrier(info)
     digest = weights_sha256(model)
     log.info("rank %d/%d: final weights sha256 %s", info.rank, info.world_size, digest)
     return TrainResult(out=out, rows=rows, weights_sha256=digest, world_size=info.world_size)
+
+
+def _fmt(v) -> str:
+    return "n/a" if v is None else f"{v:.3f}"
+
+
+def cached_vio_estimate(seq: Sequence, cache: Path):
+    """:func:`ldyno.proxies.vio_estimate` of ``seq``, read from / written to ``cache`` (keyed by the sequence's
+    folder, frame times and IMU samples, so a changed sequence is recomputed)."""
+    import hashlib
+
+    from backend.imu import NavStateArrays
+    from ldyno.proxies import vio_estimate
+    h = hashlib.sha256(str(Path(seq.path).resolve()).encode())
+    for a in (seq.require_images().t_ns, seq.imu.t_ns, seq.imu.gyro_rad_s, seq.imu.accel_m_s2):
+        h.update(np.ascontiguousarray(a).tobytes())
+    f = cache / f"{seq.name}-{h.hexdigest()[:16]}.npz"
+    names = ("t_ns", "T_world_body", "velocity", "gyro_bias", "accel_bias")
+    if f.is_file():
+        with np.load(f) as z:
+            return NavStateArrays(**{k: z[k] for k in names})
+    est = vio_estimate(seq)
+    buf = io.BytesIO()
+    np.savez(buf, **{k: getattr(est, k) for k in names})
+    cache.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(f, buf.getvalue())
+    return est
 
 
 def config_from_sources(yaml_dict: dict | None, overrides: dict, source: str = "config") -> TrainConfig:

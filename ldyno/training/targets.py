@@ -9,16 +9,15 @@ from ldyno.errors import InputError
 from ldyno.training.geometry import rel6_from_T
 
 
-def proxy_rel6(seq: Sequence, init: str) -> np.ndarray:
+def proxy_rel6(seq: Sequence, init: str, estimate=None) -> np.ndarray:
     """(F−1, 6) IMU relative-pose proxies ``[t, so3 log]`` of ``T_cam_k_cam_k+1`` for every consecutive frame pair.
 
-    ``init``: "groundtruth" / "estimate" / "auto" (groundtruth when the sequence has it).
+    ``init``: "vio" / "estimate" / "groundtruth" (:func:`ldyno.proxies.sequence_proxies`); ``estimate``: the
+    start states to use (e.g. a cached :func:`ldyno.proxies.vio_estimate`), None = compute them.
     """
     from ldyno.proxies import sequence_proxies
     images = seq.require_images()
-    if init == "auto":
-        init = "groundtruth" if seq.groundtruth is not None else "estimate"
-    ps = sequence_proxies(seq, window_s=None, init=init)
+    ps = sequence_proxies(seq, window_s=None, init=init, estimate=estimate)
     t0 = np.asarray(ps.t0_ns, dtype=np.int64)
     t1 = np.asarray(ps.t1_ns, dtype=np.int64)
     if len(t0) != len(images) - 1 or np.any(t0 != images.t_ns[:-1]) or np.any(t1 != images.t_ns[1:]):

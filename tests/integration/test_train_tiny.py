@@ -34,7 +34,8 @@ def test_train_writes_run_and_is_seeded(seq, tmp_path):
     r3 = train(_cfg(seed=5), [seq], tmp_path / "c", progress=False, device="cpu")
     assert r1.weights_sha256 == r2.weights_sha256 != r3.weights_sha256
     run = tmp_path / "a"
-    assert {p.name for p in run.iterdir()} == {"checkpoint.pt", "train_log.csv", "config.yaml", "loss.png"}
+    assert {p.name for p in run.iterdir()} == {"checkpoint.pt", "best.pt", "train_log.csv", "config.yaml", "loss.png",
+                                               "proxy_start_states"}
     rows = list(csv.DictReader((run / "train_log.csv").open()))
     assert [int(r["epoch"]) for r in rows] == [1, 2] and list(rows[0]) == list(LOG_COLUMNS)
     for r in rows:

@@ -1,0 +1,103 @@
+"""The validation mask metric that picks the epoch: how many dynamic keypoints the learned mask keeps.
+
+On each validation sequence (synthetic, with the renderer's ``cam0/dynamic_mask``) the full-image ORB keypoints
+of every frame are detected once and flagged dynamic from the mask (ground truth used for this metric only,
+never as a training target). Each epoch the model scores every pair (previous frame, frame) as ``run`` does
+(the first frame paired with itself, scores smoothed across frames by ``val_smoothing``), keeps the top cells of
+``val_keep_ratio`` of the area (:func:`frontend.masking.select_cells`), and the metric is the mean over frames of
+the dynamic share of the kept keypoints, averaged over the sequences — below the full image's share (which a
+random mask of any area keeps on average) when the mask avoids moving objects.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from frontend.detectors import DetectorConfig, create_detector, keypoint_pixels
+from frontend.masking import cell_edges, select_cells
+from ldyno.data.sequence import Sequence
+from ldyno.errors import InputError
+from ldyno.training.config import TrainConfig
+from ldyno.training.dataset import resize_frame
+
+
+@dataclass
+class ValidationSequence:
+    name: str
+    frames: np.ndarray             # (F, H, W) uint8 frames at the model input size
+    image_hw: tuple[int, int]      # full image size
+    kp_cell: list[np.ndarray]      # per frame: (K,) int flat cell index of each full-image ORB keypoint
+    kp_dynamic: list[np.ndarray]   # per frame: (K,) bool keypoint on the renderer's dynamic mask
+    full_ratio: float              # mean over frames of the dynamic share of all keypoints (the full image)
+
+
+def load_validation_sequence(seq: Sequence, cfg: TrainConfig, *, orb_features: int = 1000) -> ValidationSequence:
+    images = seq.require_images()
+    if not images.has_dynamic_mask:
+        raise InputError("validation sequences need cam0/dynamic_mask/ (written by `ldyno-vio synth`)", seq.path)
+    mc = cfg.model
+    orb = create_detector("orb", DetectorConfig(max_keypoints=orb_features))
+    hw = (seq.camera.height, seq.camera.width)
+    ys, xs = cell_edges(mc.grid_shape, hw)
+    frames = np.empty((len(images), mc.input_height, mc.input_width), np.uint8)
+    cells, dyn, ratios = [], [], []
+    for i in range(len(images)):
+        img = images.load(i)
+        frames[i] = resize_frame(img, mc.input_width, mc.input_height)
+        kp = orb.detect(img, None, None).keypoints_px.astype(np.float64).reshape(-1, 2)
+        mask = images.load_dynamic_mask(i).astype(bool)
+        r, c = keypoint_pixels(kp, mask.shape)
+        d = mask[r, c]
+        row = np.clip(np.searchsorted(ys, kp[:, 1], side="right") - 1, 0, len(ys) - 2)
+        col = np.clip(np.searchsorted(xs, kp[:, 0], side="right") - 1, 0, len(xs) - 2)
+        cells.append(row * (len(xs) - 1) + col)
+        dyn.append(d)
+        if len(kp):
+            ratios.append(float(d.mean()))
+    return ValidationSequence(name=seq.name, frames=frames, image_hw=hw, kp_cell=cells, kp_dynamic=dyn,
+                              full_ratio=float(np.mean(ratios)) if ratios else 0.0)
+
+
+@torch.no_grad()
+def frame_scores(model, frames: np.ndarray, device, batch: int = 32) -> np.ndarray:
+    """(F, M, N) raw attention of pairs (frame k−1, frame k), the first frame paired with itself."""
+    x = torch.from_numpy(frames).float().div_(255.0)[:, None]
+    prev = torch.cat([x[:1], x[:-1]])
+    out = []
+    for i in range(0, len(x), batch):
+        s, _, _ = model.attend(prev[i:i + batch].to(device), x[i:i + batch].to(device))
+        out.append(s.double().cpu().numpy())
+    return np.concatenate(out)
+
+
+def mask_metric(model, vals: list[ValidationSequence], cfg: TrainConfig, device) -> dict:
+    """{val_dynamic_keypoint_ratio (learned mask), val_full_dynamic_ratio (full image), val_kept_keypoints}."""
+    was = model.training
+    model.eval()
+    learned, full, kept = [], [], []
+    try:
+        for v in vals:
+            raw = frame_scores(model, v.frames, device)
+            prev = None
+            ratios, counts = [], []
+            for k in range(len(raw)):
+                s = raw[k]
+                if cfg.val_smoothing > 0 and prev is not None:
+                    s = (1 - cfg.val_smoothing) * s + cfg.val_smoothing * prev
+                s = s / s.sum()
+                prev = s
+                keep = select_cells(s, cfg.val_keep_ratio, v.image_hw).ravel()
+                sel = keep[v.kp_cell[k]]
+                if sel.any():
+                    ratios.append(float(v.kp_dynamic[k][sel].mean()))
+                counts.append(int(sel.sum()))
+            learned.append(float(np.mean(ratios)) if ratios else 0.0)
+            full.append(v.full_ratio)
+            kept.append(float(np.mean(counts)))
+    finally:
+        model.train(was)
+    return {"val_dynamic_keypoint_ratio": float(np.mean(learned)), "val_full_dynamic_ratio": float(np.mean(full)),
+            "val_kept_keypoints": float(np.mean(kept))}
