@@ -170,8 +170,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--path", default=None, help="sequence folder")
     p.add_argument("--checkpoint", default=None, help="model checkpoint (default: the shipped one)")
     p.add_argument("--window", type=int, default=None, help="frames per PoseNet window (default: the training one)")
-    p.add_argument("--init", choices=["auto", "groundtruth", "estimate"], default="auto",
-                   help="start states of the IMU proxies (auto: groundtruth when present)")
+    p.add_argument("--init", choices=["vio", "estimate", "groundtruth"], default="vio",
+                   help="start states of the IMU proxies: vio (the project's VIO on the full image), estimate "
+                   "(IMU-only from a still start), groundtruth (an evaluation aid)")
     _add_common(p, seed=False)
 
     p = sub.add_parser("bench", help="detectors × masks × sequences, tables like the paper's", epilog=EPILOG_BENCH,

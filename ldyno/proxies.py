@@ -152,17 +152,17 @@ def select_windows(ref_t_ns: np.ndarray, window_s: float | None) -> tuple[np.nda
     return np.asarray(t0s, dtype=np.int64), np.asarray(t1s, dtype=np.int64)
 
 
-def sequence_proxies(seq: Sequence, *, window_s: float | None = None, init: str = "groundtruth",
+def sequence_proxies(seq: Sequence, *, window_s: float | None = None, init: str = "vio",
                      estimate: NavStateArrays | None = None) -> ProxySet:
     """IMU relative-pose proxies of ``seq`` (see the module docstring for windows and start states)."""
     if init not in INITS:
         raise InputError(f"unknown --init '{init}' (one of {', '.join(INITS)})")
     if init == "groundtruth":
         gt = seq.require_groundtruth()
-    if init == "vio" and estimate is None:
-        estimate = vio_estimate(seq)
     ref = _reference_times(seq, window_s, init)
     t0, t1 = select_windows(ref, window_s)
+    if init == "vio" and estimate is None:
+        estimate = vio_estimate(seq)
     samples, noise = imu_samples_of(seq), imu_noise_of(seq)
     max_gap = max_gap_ns_of(seq)
     if init == "groundtruth":

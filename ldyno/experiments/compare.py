@@ -1,7 +1,7 @@
 """``compare`` (paper Table 1): PoseNet's relative poses vs the IMU proxies vs ground truth on one sequence.
 
 Every consecutive camera pair gets three relative camera poses ``T_cam_k_cam_k+1``: PoseNet's prediction,
-the windowed IMU proxy (the training target; ``--init groundtruth`` when ground truth exists) and the
+the windowed IMU proxy (the training target; start states from the full-image VIO unless ``--init`` says) and the
 ground truth. Errors: translation ‖Δt‖ (m) and rotation angle (deg). Reported per window of the model's
 LSTM (mean over its pairs) and over all pairs (mean, median), JSON + markdown.
 """
@@ -19,7 +19,7 @@ from ldyno.errors import InputError
 PAIRS = (("posenet", "proxy"), ("posenet", "groundtruth"), ("proxy", "groundtruth"))
 
 
-def compare(seq: Sequence, checkpoint: str | Path, window: int | None = None, init: str = "auto") -> dict[str, Any]:
+def compare(seq: Sequence, checkpoint: str | Path, window: int | None = None, init: str = "vio") -> dict[str, Any]:
     """The comparison as a JSON-ready dict (see the module docstring)."""
     from ldyno.model.inference import predict_relative_poses
     from ldyno.training.geometry import pose_errors

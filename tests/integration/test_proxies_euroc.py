@@ -56,7 +56,7 @@ def test_windowed_proxies_match_groundtruth_on_euroc(euroc_micro, tmp_path, caps
 
 def test_camera_pair_proxies_for_training(euroc_micro):
     seq = open_sequence("euroc", euroc_micro)
-    p = sequence_proxies(seq)
+    p = sequence_proxies(seq, init="groundtruth")
     cam = seq.images.t_ns
     assert len(p) == len(cam) - 1 and np.all(p.t0_ns == cam[:-1]) and np.all(p.t1_ns == cam[1:])
     T_bc = seq.camera.T_body_cam
@@ -64,6 +64,19 @@ def test_camera_pair_proxies_for_training(euroc_micro):
     np.testing.assert_allclose(p.rel6_cam[:, :3], p.T_cam0_cam1[:, :3, 3])
     trans_m, rot_deg = _errors(seq.groundtruth, p.t0_ns, p.t1_ns, p.T_body0_body1)
     assert trans_m < 5e-4 and rot_deg < 0.02                # 50 ms windows: measured 0.06 mm, 0.005°
+
+
+def test_vio_start_proxies_and_their_printed_error(euroc_micro, tmp_path, capsys):
+    # the default start states: the project's own VIO on the full image (no ground truth read)
+    out = tmp_path / "v.csv"
+    assert main(["proxies", "--dataset", "euroc", "--path", str(euroc_micro), "--out", str(out), "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    t0, t1, T = _read_csv(out)
+    seq = open_sequence("euroc", euroc_micro)
+    assert np.all(t0 == seq.images.t_ns[:-1]) and np.all(t1 == seq.images.t_ns[1:])
+    trans_m, rot_deg = _errors(seq.groundtruth, t0, t1, T)
+    assert trans_m <= 1e-3 and rot_deg <= 0.02, (trans_m, rot_deg)   # measured 0.38 mm, 0.0065° (GT start: 0.06 mm)
+    assert f"translation mean {trans_m * 100:.3f} cm" in printed and f"rotation mean {rot_deg:.4f} deg" in printed
 
 
 def _rewrite_imu(seq_dir: Path, keep):
@@ -75,7 +88,7 @@ def _rewrite_imu(seq_dir: Path, keep):
 
 def _run_bad(seq_dir, tmp_path, capsys, *extra):
     out = tmp_path / "bad.csv"
-    rc = main(["proxies", "--dataset", "euroc", "--path", str(seq_dir), "--out", str(out), *extra])
+    rc = main(["proxies", "--dataset", "euroc", "--path", str(seq_dir), "--out", str(out), "--init", "estimate", *extra])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and not out.exists()
     assert len(err) == 1 and err[0].startswith("error: ")

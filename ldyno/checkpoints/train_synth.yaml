@@ -1,0 +1,4 @@
+# ldyno-vio train --config for the shipped checkpoint (ldyno/checkpoints/README.md); keys not named are defaults.
+window_stride: 4          # every training pair once per epoch (window 5): more epochs in the same CPU time
+consistency:
+  label_gap: 8            # chosen on validation seed 200: label recall 0.49 vs 0.36 at gap 4, precision 0.74 both
