@@ -605,6 +605,7 @@ class _Tracks:
 
 
 START_SEARCH_S = 10.0   # init auto: how far into the sequence the still start is looked for (IMU only)
+MIN_STILL_S = 0.3       # init auto: a still start must last at least this long (gravity and gyro bias from it)
 
 
 def frame_times_imu(t_cam_ns: np.ndarray, cfg: RunConfig, seq: Sequence) -> np.ndarray:
@@ -619,7 +620,7 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
 
     ``auto``: the robot's own sensors: a still start from ``t0_ns`` found in the IMU
     (:func:`backend.imu_only.still_duration_s`); gravity and the gyroscope bias come from the whole still span
-    (up to ``START_SEARCH_S``). Without one (a moving start) it is an InputError that names ``--first-frame``,
+    (up to ``START_SEARCH_S``; at least ``MIN_STILL_S``). Without one (a moving start) it is an InputError that names ``--first-frame``,
     ``--init groundtruth`` and ``--init still`` (there is no visual-inertial initialisation from motion); a sequence
     with under 0.2 s of IMU is taken as still. ``still``: the first ``vio.still_s`` seconds are taken
     as still, whatever the IMU says. ``groundtruth``: the true state (an evaluation aid; needs ground truth)."""
@@ -633,10 +634,12 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
     if cfg.init == "still":
         return still_start(samples, int(t0_ns), cfg.vio.still_s, estimate_gyro_bias=True), "still"
     still_s = still_duration_s(samples, int(t0_ns), window_s=cfg.vio.still_s, max_s=START_SEARCH_S)
+    if still_s < MIN_STILL_S:      # a short still start (a short sequence, a quick take-off): shorter windows
+        still_s = still_duration_s(samples, int(t0_ns), window_s=MIN_STILL_S, max_s=START_SEARCH_S)
     span_s = (int(samples.t_ns[-1]) - int(t0_ns)) * 1e-9
     if span_s < 0.2:               # too little IMU to tell (a tiny sequence): take what there is as still
         return still_start(samples, int(t0_ns), max(span_s, 0.0), estimate_gyro_bias=True), "still"
-    if still_s < min(cfg.vio.still_s, span_s) - 0.1 - 1e-9 or still_s == 0.0:
+    if still_s < min(MIN_STILL_S, span_s) - 1e-9:
         raise InputError(f"no still start in the IMU from the first frame used ({t0_ns}): the body moves within "
                          f"{cfg.vio.still_s:g} s, and a visual-inertial initialisation from a moving start is not "
                          f"implemented; start at a still frame (--first-frame), or pass --init groundtruth (an "

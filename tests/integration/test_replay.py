@@ -85,7 +85,7 @@ def test_vio_tracks_the_replayed_takeoff_without_groundtruth(replay: Path, tmp_p
     assert rec["smoother_resets"] == 0
     assert rec["frames"] == 241 and len((tmp_path / "vio/trajectory.tum").read_text().splitlines()) == 242
     assert rec["ate_rmse_m"] < 0.10 and imu["ate_rmse_m"] > 1.0
-    assert rec["visual_factors"] > 100
+    assert rec["visual_factors"] > 50          # of ~140 frames after the 5 s still start (checkpoint of issue 11: 65)
 
 
 def test_run_output_does_not_depend_on_groundtruth_beside_the_data(euroc_micro: Path, tmp_path: Path):

@@ -106,8 +106,15 @@ def test_info_lists_topics_counts_and_rates(bags, capsys):
 
 
 def test_proxies_and_bench_read_the_bag(bags, euroc_micro, tmp_path, capsys):
+    """Proxies start from the VIO's own smoothed states, which depend on every frame the run sees: so the folder
+    is cut to the bag's frames (cam0/data.csv rows) to compare like with like."""
+    import shutil
+    cut = tmp_path / "cut"
+    shutil.copytree(euroc_micro, cut)
+    rows = (cut / "mav0/cam0/data.csv").read_text().splitlines(keepends=True)
+    (cut / "mav0/cam0/data.csv").write_text("".join(rows[:1 + N_FRAMES]))
     _run(capsys, ["proxies", *_bag_args(bags, "ros1"), "--out", tmp_path / "bag.csv"])
-    _run(capsys, ["proxies", "--dataset", "euroc", "--path", euroc_micro, "--out", tmp_path / "asl.csv"])
+    _run(capsys, ["proxies", "--dataset", "euroc", "--path", cut, "--out", tmp_path / "asl.csv"])
     bag_rows = (tmp_path / "bag.csv").read_text().splitlines()
     asl_rows = (tmp_path / "asl.csv").read_text().splitlines()
     assert len(bag_rows) == N_FRAMES and bag_rows == asl_rows[:N_FRAMES]     # header + consecutive camera pairs
