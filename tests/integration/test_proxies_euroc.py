@@ -3,7 +3,6 @@
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from ldyno.cli import main
 from ldyno.data import open_sequence

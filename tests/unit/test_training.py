@@ -12,7 +12,7 @@ from ldyno.data.sequence import CameraModel
 from ldyno.training.config import AugmentConfig, ConsistencyConfig, TrainConfig
 from ldyno.training.consistency import cell_labels, epipolar_error_px
 from ldyno.training.dataset import SequenceData, make_batch, photometric_augment, split_windows
-from ldyno.training.geometry import pose_errors, rel6_from_T, so3_exp, so3_log
+from ldyno.training.geometry import pose_errors, so3_exp, so3_log
 from ldyno.training.losses import consistency_loss, pose_loss
 
 CAM = CameraModel(width=752, height=480, K=np.array([[458.0, 0, 367.0], [0, 457.0, 248.0], [0, 0, 1]]),
