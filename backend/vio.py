@@ -74,7 +74,7 @@ class VioConfig:
                                           #   "fixed_lag": GTSAM IncrementalFixedLagSmoother with lag_s (see module doc)
     lag_s: float = 2.0                    # fixed_lag: window of the smoother, seconds (isam2: unused)
     window_s: float = 8.0                 # windowed: length of one iSAM2 window, seconds
-    window_prior: str = "diagonal"           # windowed: what a new window starts from: "joint" (the old window
+    window_prior: str = "diagonal"        # windowed: what a new window starts from: "joint" (the old window
                                           #   marginalised onto the newest state and live landmarks, correlations
                                           #   kept) | "diagonal" (each variable's marginal covariance on its own)
     factorization: str = "QR"             # iSAM2 factorisation, "QR" (robust) or "CHOLESKY" (faster, can fail)
@@ -586,16 +586,18 @@ class VioSmoother:
                 point.insert(L(lm), est.atPoint3(L(lm)))
             priors = [gtsam.LinearContainerFactor(marginal.at(i), point) for i in range(marginal.size())
                       if marginal.at(i) is not None]
-            lms = [(lm, est.atPoint3(L(lm)), None) for lm in live]
-            self._start_window(k, ts, nav, b, None, lms, priors)
+            self._start_window(k, ts, nav, b, priors, [(lm, est.atPoint3(L(lm))) for lm in live])
             return
 
         def gauss(c):
             c = 0.5 * (c + c.T)
             return gtsam.noiseModel.Gaussian.Covariance(c + np.eye(len(c)) * 1e-12 * max(np.trace(c), 1e-12))
-        noises = tuple(gauss(sm.marginalCovariance(key)) for key in (X(k), V(k), B(k)))
-        lms = [(lm, sm.calculateEstimatePoint3(L(lm)), gauss(sm.marginalCovariance(L(lm)))) for lm in live]
-        self._start_window(k, ts, nav, b, noises, lms)
+        priors = [gtsam.PriorFactorPose3(X(k), nav.pose(), gauss(sm.marginalCovariance(X(k)))),
+                  gtsam.PriorFactorVector(V(k), nav.velocity(), gauss(sm.marginalCovariance(V(k)))),
+                  gtsam.PriorFactorConstantBias(B(k), b, gauss(sm.marginalCovariance(B(k))))]
+        points = [(lm, sm.calculateEstimatePoint3(L(lm))) for lm in live]
+        lm_priors = [gtsam.PriorFactorPoint3(L(lm), p, gauss(sm.marginalCovariance(L(lm)))) for lm, p in points]
+        self._start_window(k, ts, nav, b, priors, points, lm_priors)
 
     def _reset(self, k: int, x_pred: gtsam.NavState, b_prev, ts: float, exc: Exception):
         """Restart the smoother at state ``k`` (IMU prediction, reset priors) after a numerical failure.
@@ -608,17 +610,17 @@ class VioSmoother:
         self._tracks.clear()
         sig = np.array([cfg.reset_rot_sigma_rad] * 3 + [cfg.reset_pos_sigma_m] * 3)
         bsig = np.array([cfg.init_accel_bias_sigma] * 3 + [cfg.init_gyro_bias_sigma] * 3)
-        self._start_window(k, ts, x_pred, b_prev, (gtsam.noiseModel.Diagonal.Sigmas(sig),
-                                                   gtsam.noiseModel.Isotropic.Sigma(3, cfg.reset_vel_sigma_m_s),
-                                                   gtsam.noiseModel.Diagonal.Sigmas(bsig)))
+        self._start_window(k, ts, x_pred, b_prev, [
+            gtsam.PriorFactorPose3(X(k), x_pred.pose(), gtsam.noiseModel.Diagonal.Sigmas(sig)),
+            gtsam.PriorFactorVector(V(k), x_pred.velocity(), gtsam.noiseModel.Isotropic.Sigma(3, cfg.reset_vel_sigma_m_s)),
+            gtsam.PriorFactorConstantBias(B(k), b_prev, gtsam.noiseModel.Diagonal.Sigmas(bsig))])
         return self._read(k)
 
-    def _start_window(self, k: int, ts: float, nav: gtsam.NavState, b, noises: tuple | None, landmarks=(),
-                      priors=()) -> None:
-        """A new smoother whose first state is ``k``: priors on pose, velocity and bias with ``noises`` and on each
-        ``(landmark number, position, noise)`` of ``landmarks`` — or, with ``noises=None``, the given ``priors``
-        (linear factors) on them instead; states before ``k`` keep their last value (their value when newest where
-        the old smoother cannot give one)."""
+    def _start_window(self, k: int, ts: float, nav: gtsam.NavState, b, priors: list, landmarks=(),
+                      landmark_priors=()) -> None:
+        """A new smoother whose first state is ``k`` (value ``nav``, ``b``) with the factors ``priors`` on it, the
+        live ``landmarks`` ``(landmark number, position)`` and the factors ``landmark_priors`` on them; states
+        before ``k`` keep their last value (their value when newest where the old smoother cannot give one)."""
         for i in range(self._oldest, k):
             if i not in self._done:
                 try:
@@ -631,22 +633,17 @@ class VioSmoother:
         self._window_t0 = ts
         graph = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
-        if noises is None:
-            for f in priors:
-                graph.add(f)
-        else:
-            graph.add(gtsam.PriorFactorPose3(X(k), nav.pose(), noises[0]))
-            graph.add(gtsam.PriorFactorVector(V(k), nav.velocity(), noises[1]))
-            graph.add(gtsam.PriorFactorConstantBias(B(k), b, noises[2]))
+        for f in priors:
+            graph.add(f)
         graph.add(gtsam.BetweenFactorPose3(X(k), C(k), self._T_bc, self._link_noise))
         values.insert(X(k), nav.pose())
         values.insert(V(k), nav.velocity())
         values.insert(B(k), b)
         values.insert(C(k), nav.pose().compose(self._T_bc))
         stamps = {X(k): ts, V(k): ts, B(k): ts, C(k): ts}
-        for lm, point, noise in landmarks:
-            if noise is not None:
-                graph.add(gtsam.PriorFactorPoint3(L(lm), point, noise))
+        for f in landmark_priors:
+            graph.add(f)
+        for lm, point in landmarks:
             values.insert(L(lm), point)
             stamps[L(lm)] = ts
         self._smoother.update(graph, values, stamps)
