@@ -354,8 +354,9 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
         return m, dist, kp0, kp1, result
 
     kf = None                      # vio keyframe: (t_ns, features, loop index, KLT tracks or None)
-    tracker = _Tracks(cam.undistort_points)        # vio_tracks "matches": tracks from the two-view inliers
-    klt_tracker = KltTracker(cfg.klt, cam.undistort_points, focal)   # vio_tracks "klt" (default)
+    use_klt = cfg.vio_tracks == "klt"
+    tracker = None if use_klt else _Tracks(cam.undistort_points)   # "matches": tracks from the two-view inliers
+    klt_tracker = KltTracker(cfg.klt, cam.undistort_points, focal) if use_klt else None   # "klt" (default)
 
     def klt_step(img, feat, mask):
         """This frame's KLT track observations (TrackObservations); runs in the mask/detection thread."""
@@ -371,7 +372,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
         ref_t, ref_feat, _, ref_obs = kf
         if obs is not None and ref_obs is not None:
             _, a, b = np.intersect1d(ref_obs.track_id, obs.track_id, assume_unique=True, return_indices=True)
-            n0, n1 = ref_obs.xy_norm[a], obs.xy_norm[b]
+            n0, n1, tv_e = ref_obs.xy_norm[a], obs.xy_norm[b], None
         else:
             if ref_t == prev_t:
                 kp0, kp1, tv_e = consecutive
@@ -394,7 +395,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                 return None, par_px, "too_few_inliers"
             return TwoViewConstraint(T_pred[:3, :3], d.t_dir_cam0, d.n_inliers, ref_t_ns=ref_t, parallax_px=par_px,
                                      direction_only=True), par_px, ""
-        if obs is not None or tv_e is None:
+        if tv_e is None:
             tv_e = geometry.two_view(n0, n1, cfg.geometry, focal_px=focal)
         if tv_e is None or not tv_e.translation_ok:
             return None, par_px, "no_result" if tv_e is None else "low_parallax"
@@ -416,7 +417,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
     skipped: list[int] = []        # loop positions of frames that did not decode (skipped; the IMU bridges them)
     prev_k = None
     mask_stream = masks.ahead(frames, idx, detector.detect,   # mask + detection (+ KLT tracks) one frame ahead
-                              track=klt_step if vio is not None and cfg.vio_tracks == "klt" else None)
+                              track=klt_step if vio is not None and klt_tracker is not None else None)
     try:
         for j, k in enumerate(idx):
             t = int(t_frames[j])
@@ -427,7 +428,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                             "(--strict makes this an error)", frames.skipped[int(k)], int(k), t)
                 bar.update(1)
                 continue
-            mask, scores, cells, a_ms, feat, det_ms, klt = ahead
+            mask, scores, cells, a_ms, feat, det_ms, klt_obs = ahead
             att_ms.append(a_ms)
             if scores is not None:
                 scores_all.append(scores)
@@ -477,21 +478,22 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                                 samples.accel_m_s2[imu_cursor:stop])
                     imu_cursor = stop
                 if kf is None:         # the first decoded frame
-                    tracker.first(feat)
+                    if tracker is not None:
+                        tracker.first(feat)
                     start, init_used = start_state(seq, cfg, samples, t)
                     vio.initialize(start.t_ns, start.T_world_body, start.v_world, start.gyro_bias, start.accel_bias)
-                    kf = (t, feat, j, klt)
+                    kf = (t, feat, j, klt_obs)
                 else:
                     tf = time.perf_counter()
-                    c, kf_parallax, reason = keyframe_constraint(feat, t, (kp0, kp1, tv), j, klt)
-                    obs = klt if klt is not None else tracker.update(feat, m if tv is not None else None,
-                                                                     tv.inlier_mask if tv is not None else None)
+                    c, kf_parallax, reason = keyframe_constraint(feat, t, (kp0, kp1, tv), j, klt_obs)
+                    obs = klt_obs if tracker is None else tracker.update(feat, m if tv is not None else None,
+                                                                         tv.inlier_mask if tv is not None else None)
                     front_ms[-1] += (time.perf_counter() - tf) * 1e3   # keyframe matching is frontend work
                     t0 += time.perf_counter() - tf
                     stationary = j - kf[2] >= cfg.zupt_min_frames and kf_parallax < cfg.zupt_parallax_px
                     vio.add_frame(t, c, stationary=stationary, tracks=obs, no_view_reason=reason)
                     if kf_parallax > cfg.keyframe_parallax_px or j - kf[2] >= cfg.keyframe_max_frames:
-                        kf = (t, feat, j, klt)
+                        kf = (t, feat, j, klt_obs)
             elif prev_feat is not None:
                 vo_results.append(tv)
             back_ms.append((time.perf_counter() - t0) * 1e3)
@@ -620,9 +622,9 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
 
     ``auto``: the robot's own sensors: a still start from ``t0_ns`` found in the IMU
     (:func:`backend.imu_only.still_duration_s`); gravity and the gyroscope bias come from the whole still span
-    (up to ``START_SEARCH_S``; at least ``MIN_STILL_S``). Without one (a moving start) it is an InputError that names ``--first-frame``,
-    ``--init groundtruth`` and ``--init still`` (there is no visual-inertial initialisation from motion); a sequence
-    with under 0.2 s of IMU is taken as still. ``still``: the first ``vio.still_s`` seconds are taken
+    (up to ``START_SEARCH_S``; at least ``MIN_STILL_S``). Without one (a moving start) it is an InputError that
+    names ``--first-frame``, ``--init groundtruth`` and ``--init still`` (there is no visual-inertial initialisation
+    from motion); a sequence with under 0.2 s of IMU is taken as still. ``still``: the first ``vio.still_s`` seconds are taken
     as still, whatever the IMU says. ``groundtruth``: the true state (an evaluation aid; needs ground truth)."""
     from backend.imu_only import still_duration_s, still_start
     if cfg.init == "groundtruth":
@@ -641,7 +643,7 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
         return still_start(samples, int(t0_ns), max(span_s, 0.0), estimate_gyro_bias=True), "still"
     if still_s < min(MIN_STILL_S, span_s) - 1e-9:
         raise InputError(f"no still start in the IMU from the first frame used ({t0_ns}): the body moves within "
-                         f"{cfg.vio.still_s:g} s, and a visual-inertial initialisation from a moving start is not "
+                         f"{MIN_STILL_S:g} s, and a visual-inertial initialisation from a moving start is not "
                          f"implemented; start at a still frame (--first-frame), or pass --init groundtruth (an "
                          f"evaluation aid) or --init still (take the start as still anyway)", seq.path)
     return still_start(samples, int(t0_ns), still_s, estimate_gyro_bias=True), "still"
