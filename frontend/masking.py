@@ -30,6 +30,17 @@ def cell_edges(grid_mn: tuple[int, int], image_hw: tuple[int, int]) -> tuple[np.
     return ys, xs
 
 
+def keypoint_cells(kp_px: np.ndarray, grid_mn: tuple[int, int], image_hw: tuple[int, int]
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column (each (K,) int) of the M×N grid cell (:func:`cell_edges`) holding each keypoint (K,2 px x, y);
+    points on or past the image border go to the nearest edge cell."""
+    ys, xs = cell_edges(grid_mn, image_hw)
+    kp = np.asarray(kp_px, np.float64).reshape(-1, 2)
+    rows = np.clip(np.searchsorted(ys, kp[:, 1], side="right") - 1, 0, len(ys) - 2)
+    cols = np.clip(np.searchsorted(xs, kp[:, 0], side="right") - 1, 0, len(xs) - 2)
+    return rows, cols
+
+
 def check_mask(mask: np.ndarray, image_hw: tuple[int, int] | None = None) -> np.ndarray:
     """Validate a keep-mask: bool-convertible H×W with at least one kept pixel; returns it as bool."""
     m = np.asarray(mask)

@@ -30,6 +30,7 @@ from backend.errors import BackendError
 from backend.imu import ImuNoiseDensities, ImuSamples, NavStateArrays
 from backend.imu_only import imu_only_trajectory, still_start
 from backend.proxies import rel6, relative_pose_proxies
+from frontend.geometry import rotation_angle_deg
 from ldyno.data.sequence import GroundTruth, Sequence, matrix_to_quat_wxyz
 from ldyno.errors import InputError
 from ldyno.outdir import atomic_write_text
@@ -213,8 +214,7 @@ def proxy_errors(p: ProxySet, gt: GroundTruth) -> dict | None:
             continue
         truth = np.linalg.inv(Ta) @ Tb
         te.append(float(np.linalg.norm(T[:3, 3] - truth[:3, 3])))
-        E = truth[:3, :3].T @ T[:3, :3]
-        re.append(float(np.degrees(np.arccos(np.clip((np.trace(E) - 1) / 2, -1.0, 1.0)))))
+        re.append(rotation_angle_deg(truth[:3, :3].T @ T[:3, :3]))
     if not te:
         return None
     return {"windows": len(te), "t_err_mean_m": float(np.mean(te)), "t_err_median_m": float(np.median(te)),

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from frontend.masking import cell_edges
+from frontend.masking import keypoint_cells
 
 from ldyno.data.sequence import CameraModel
 from ldyno.training.config import ConsistencyConfig
@@ -57,9 +57,7 @@ def cell_labels(kp0_px: np.ndarray, kp1_px: np.ndarray, camera: CameraModel, rel
                             camera.fx, cfg.min_translation_m)
     cons = err < cfg.consistent_px
     incons = err > cfg.inconsistent_px
-    ys, xs = cell_edges((m, n), (camera.height, camera.width))   # the frontend's block grid
-    rows = np.clip(np.searchsorted(ys, kp1_px[:, 1], side="right") - 1, 0, m - 1)
-    cols = np.clip(np.searchsorted(xs, kp1_px[:, 0], side="right") - 1, 0, n - 1)
+    rows, cols = keypoint_cells(kp1_px, (m, n), (camera.height, camera.width))   # the frontend's block grid
     n_cons = np.zeros((m, n))
     n_inc = np.zeros((m, n))
     np.add.at(n_cons, (rows[cons], cols[cons]), 1)

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from frontend.detectors import DetectorConfig, create_detector, keypoint_pixels
-from frontend.masking import cell_edges, select_cells
+from frontend.masking import keypoint_cells, select_cells
 from ldyno.data.sequence import Sequence
 from ldyno.errors import InputError
 from ldyno.training.config import TrainConfig
@@ -41,7 +41,6 @@ def load_validation_sequence(seq: Sequence, cfg: TrainConfig, *, orb_features: i
     mc = cfg.model
     orb = create_detector("orb", DetectorConfig(max_keypoints=orb_features))
     hw = (seq.camera.height, seq.camera.width)
-    ys, xs = cell_edges(mc.grid_shape, hw)
     frames = np.empty((len(images), mc.input_height, mc.input_width), np.uint8)
     cells, dyn, ratios = [], [], []
     for i in range(len(images)):
@@ -51,9 +50,8 @@ def load_validation_sequence(seq: Sequence, cfg: TrainConfig, *, orb_features: i
         mask = images.load_dynamic_mask(i).astype(bool)
         r, c = keypoint_pixels(kp, mask.shape)
         d = mask[r, c]
-        row = np.clip(np.searchsorted(ys, kp[:, 1], side="right") - 1, 0, len(ys) - 2)
-        col = np.clip(np.searchsorted(xs, kp[:, 0], side="right") - 1, 0, len(xs) - 2)
-        cells.append(row * (len(xs) - 1) + col)
+        row, col = keypoint_cells(kp, mc.grid_shape, hw)
+        cells.append(row * mc.grid_shape[1] + col)
         dyn.append(d)
         if len(kp):
             ratios.append(float(d.mean()))
