@@ -281,12 +281,13 @@ def bench_attention(cfg: PerfConfig, checkpoint: Path) -> dict[str, Any]:
     return res
 
 
-def _run_once(seq, run_cfg) -> tuple[float, dict]:
+def _run_once(seq, run_cfg, record_frames: bool = False):
+    """(frames per wall second, RunResult) of one :func:`run_sequence`."""
     from ldyno.pipeline import run_sequence
     a = time.perf_counter()
-    res = run_sequence(seq, run_cfg, progress=False)
+    res = run_sequence(seq, run_cfg, progress=False, record_frames=record_frames)
     wall = time.perf_counter() - a
-    return res.record["frames"] / wall, res.record
+    return res.record["frames"] / wall, res
 
 
 def bench_e2e(cfg: PerfConfig, seq, dataset: str, checkpoint: Path, label: str) -> tuple[dict, list[dict]]:
@@ -295,9 +296,9 @@ def bench_e2e(cfg: PerfConfig, seq, dataset: str, checkpoint: Path, label: str) 
                         checkpoint=str(checkpoint))
     fps, recs = [], []
     for _ in range(cfg.repeats):
-        f, rec = _run_once(seq, run_cfg)
+        f, res = _run_once(seq, run_cfg)
         fps.append(f)
-        recs.append(rec)
+        recs.append(res.record)
     out = stats(fps, label)
     out[f"{label}_frames"] = recs[0]["frames"]
     for k in ("frontend_ms_per_frame", "attention_ms_per_frame", "backend_ms_per_frame"):
@@ -323,15 +324,13 @@ def replay_sequence(cfg: PerfConfig, root: Path) -> Optional[Path]:
 def bench_e2e_replay(cfg: PerfConfig, path: Path, checkpoint: Path) -> dict:
     """One default run (learned mask, VIO, init auto) over the whole replay: fps, backend cost, ATE."""
     from ldyno.data import open_sequence
-    from ldyno.pipeline import RunConfig, run_sequence, trajectory_scores
+    from ldyno.pipeline import RunConfig, trajectory_scores
     seq = open_sequence("euroc", path)
     run_cfg = RunConfig(dataset="euroc", path=str(path), checkpoint=str(checkpoint))
-    a = time.perf_counter()
-    res = run_sequence(seq, run_cfg, progress=False, record_frames=True)
-    wall = time.perf_counter() - a
+    fps, res = _run_once(seq, run_cfg, record_frames=True)
     rec = res.record
     ms = np.asarray([f.backend_ms for f in res.frames], np.float64)
-    out = {"e2e_fps_replay": rec["frames"] / wall, "e2e_replay_frames": rec["frames"], "e2e_replay_s": wall,
+    out = {"e2e_fps_replay": fps, "e2e_replay_frames": rec["frames"], "e2e_replay_s": rec["frames"] / fps,
            "replay": str(path), "backend_ms_replay": float(np.median(ms)),
            "backend_ms_p99_replay": float(np.percentile(ms, 99)),
            "smoother_resets_replay": rec.get("smoother_resets"),
@@ -347,8 +346,8 @@ def bench_backend_fixed_lag(cfg: PerfConfig, seq, dataset: str, checkpoint: Path
     from ldyno.pipeline import RunConfig
     run_cfg = RunConfig(dataset=dataset, path=str(seq.path), detector="orb", mask="learned", backend="vio",
                         checkpoint=str(checkpoint), vio=VioConfig(smoother="fixed_lag", lag_s=2.0))
-    _, rec = _run_once(seq, run_cfg)
-    return {"backend_ms_fixed_lag": rec["backend_ms_per_frame"], "backend_fixed_lag_s": 2.0}
+    _, res = _run_once(seq, run_cfg)
+    return {"backend_ms_fixed_lag": res.record["backend_ms_per_frame"], "backend_fixed_lag_s": 2.0}
 
 
 def bench_train(cfg: PerfConfig, seq) -> dict[str, Any]:
