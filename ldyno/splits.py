@@ -3,7 +3,9 @@
 - ``TRAIN_SEEDS``: sequences a checkpoint may be trained on.
 - ``VALIDATION_SEEDS``: sequences for choices (epoch, smoothing, objective, thresholds).
 - ``TEST_SEEDS``: sequences for the reported figures only; nothing is chosen on them.
-  Replays of real flights (``ldyno-vio synth --replay``) are test data too, whatever their seed.
+  Replays of real flights (``ldyno-vio synth --replay``) follow their seed: one with a training or validation seed
+  is training or validation data (the same flight, another room draw and other moving objects); any other seed
+  — the default 0 included — makes it test data.
 """
 
 TRAIN_SEEDS = range(100, 200)

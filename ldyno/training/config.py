@@ -47,6 +47,9 @@ class TrainConfig:
     window_stride: int = 1        # step between the first frames of consecutive training windows
     batch_size: int = 8           # windows per optimiser step (per process under DDP)
     lr: float = 1e-3              # AdamW learning rate
+    lr_schedule: Literal["constant", "cosine"] = "constant"  # per epoch: constant, or cosine from lr (epoch 1)
+                                  #   down to lr · lr_min_ratio (last epoch); a --resume to more epochs re-plans it
+    lr_min_ratio: float = 0.1     # the cosine schedule's final fraction of lr
     weight_decay: float = 1e-4    # AdamW weight decay
     beta: float = 1.0             # rotation weight in the pose MSE (both terms in model output units)
     consistency_weight: float = 2.0  # weight of the per-cell BCE term (objective pose+consistency)
@@ -57,6 +60,9 @@ class TrainConfig:
                                   #   (an evaluation aid, never the default)
     val_keep_ratio: float = 0.51  # validation mask metric (--val-path sequences): the mask's kept area, as run's
     val_smoothing: float = 0.9    # ... and its attention smoothing (run's attention_smoothing default)
+    val_select: Literal["static_f1", "dynamic_ratio"] = "static_f1"  # the metric that picks RUN/best.pt: the
+                                  #   mask's F1 as a static-keypoint classifier (highest), or the dynamic share of
+                                  #   its keypoints alone (lowest; blind to a mask that keeps textureless cells)
     seed: int = 0                 # seeds weights, data order and augmentation
     augment: AugmentConfig = field(default_factory=AugmentConfig)          # photometric augmentation
     consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)  # consistency labels
@@ -72,6 +78,8 @@ class TrainConfig:
             raise InputError(f"train.consistency.label_gap must be >= 1, got {self.consistency.label_gap}")
         if not 0.0 < self.val_keep_ratio <= 1.0 or not 0.0 <= self.val_smoothing < 1.0:
             raise InputError("train.val_keep_ratio must be in (0, 1] and train.val_smoothing in [0, 1)")
+        if not 0.0 <= self.lr_min_ratio <= 1.0:
+            raise InputError(f"train.lr_min_ratio must be in [0, 1], got {self.lr_min_ratio}")
         if not 0.0 < self.val_fraction < 1.0:
             raise InputError(f"train.val_fraction must be in (0, 1), got {self.val_fraction}")
         return self

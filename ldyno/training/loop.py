@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import logging
+import math
 import shutil
 import time
 from dataclasses import dataclass
@@ -38,9 +39,12 @@ CONFIG_YAML = "config.yaml"
 LOSS_PNG = "loss.png"
 BEST_CHECKPOINT = "best.pt"
 ESTIMATE_CACHE = "proxy_start_states"   # RUN/<this>/: the VIO estimates behind the proxies (cfg.proxy_init vio)
-LOG_COLUMNS = ("epoch", "train_loss", "val_loss", "val_pose_loss", "val_consistency_loss",
+LOG_COLUMNS = ("epoch", "lr", "train_loss", "val_loss", "val_pose_loss", "val_consistency_loss",
                "t_err_proxy_m", "r_err_proxy_deg", "t_err_gt_m", "r_err_gt_deg",
-               "val_dynamic_keypoint_ratio", "val_full_dynamic_ratio", "best", "seconds")
+               "val_dynamic_keypoint_ratio", "val_static_recall", "val_static_f1", "val_full_dynamic_ratio",
+               "best", "seconds")
+SELECTION_KEYS = {"static_f1": ("val_static_f1", -1.0), "dynamic_ratio": ("val_dynamic_keypoint_ratio", 1.0)}
+                                        # cfg.val_select → (log column, sign: the best epoch minimises sign·value)
 RESUMABLE_KEYS = ("epochs",)   # the only config keys a --resume may change
 
 
@@ -142,8 +146,8 @@ def train(cfg: TrainConfig, sequences: Seq[Sequence], out: str | Path, *, resume
     each process trains on its shard with DDP and rank 0 writes the files.
 
     ``val_sequences`` (synthetic, with dynamic masks): the mask metric of :mod:`ldyno.training.validation`
-    after every epoch; the epoch with the lowest one is also written to RUN/best.pt (without them: the lowest
-    val_loss). ``estimate_cache``: folder for the VIO start states of the proxies (default RUN/proxy_start_states).
+    after every epoch; the best epoch by ``cfg.val_select`` (default: the highest static-keypoint F1) is also
+    written to RUN/best.pt (without them: the lowest val_loss). ``estimate_cache``: folder for the VIO start states of the proxies (default RUN/proxy_start_states).
     The sequences' records (name, synth.yaml) go into the checkpoint; test data (ldyno/splits.py) is refused."""
     cfg = cfg.validate()
     out = Path(out)
@@ -206,6 +210,8 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequence
                unit="step")
     for epoch in range(start, cfg.epochs):
         t0 = time.perf_counter()
+        for group in opt.param_groups:
+            group["lr"] = epoch_lr(cfg, epoch)
         perm = np.random.default_rng([cfg.seed, epoch]).permutation(len(train_w))
         mine = [train_w[j] for j in perm[info.rank::info.world_size][:per_rank]]
         gen = torch.Generator().manual_seed(int(np.random.default_rng([cfg.seed, epoch, info.rank, 7])
@@ -216,7 +222,7 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequence
         tot = ddp.all_reduce_sum(torch.tensor([tr["loss"], tr["n"]], dtype=torch.float64), info)
         net.eval()
         va = _run_batches(model, data, val_w, cfg, dev, train=False)
-        row = {"epoch": epoch + 1, "train_loss": float(tot[0] / tot[1]),
+        row = {"epoch": epoch + 1, "lr": epoch_lr(cfg, epoch), "train_loss": float(tot[0] / tot[1]),
                "val_loss": va["loss"] / va["n"], "val_pose_loss": va["pose"] / va["n"],
                "val_consistency_loss": (va["cons"] / va["n"]) if cfg.objective != "pose" else None}
         pred, prox = np.concatenate(va["preds"]), np.concatenate(va["proxies"])
@@ -230,9 +236,9 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequence
         if vals:
             row.update(mask_metric(model, vals, cfg, dev))
             row.pop("val_kept_keypoints")
-        key = "val_dynamic_keypoint_ratio" if vals else "val_loss"
-        best_before = min((r[key] for r in rows if r.get(key) is not None), default=None)
-        row["best"] = int(best_before is None or row[key] < best_before)
+        key, sign = SELECTION_KEYS[cfg.val_select] if vals else ("val_loss", 1.0)
+        best_before = min((sign * r[key] for r in rows if r.get(key) is not None), default=None)
+        row["best"] = int(best_before is None or sign * row[key] < best_before)
         row["seconds"] = time.perf_counter() - t0
         rows.append(row)
         if info.is_main:
@@ -250,12 +256,21 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequence
             bar.write(f"epoch {epoch + 1}/{cfg.epochs}: train {row['train_loss']:.4f}  val {row['val_loss']:.4f}"
                       f"  t_err {row['t_err_proxy_m'] * 100:.2f} cm  r_err {row['r_err_proxy_deg']:.3f} deg"
                       + (f"  val dynamic ratio {row['val_dynamic_keypoint_ratio']:.3f} (full image "
-                         f"{row['val_full_dynamic_ratio']:.3f})" if vals else "") + ("  best" if row["best"] else ""))
+                         f"{row['val_full_dynamic_ratio']:.3f})  static recall {row['val_static_recall']:.3f}"
+                         f"  static F1 {row['val_static_f1']:.3f}" if vals else "") + ("  best" if row["best"] else ""))
     bar.close()
     ddp.barrier(info)
     digest = weights_sha256(model)
     log.info("rank %d/%d: final weights sha256 %s", info.rank, info.world_size, digest)
     return TrainResult(out=out, rows=rows, weights_sha256=digest, world_size=info.world_size)
+
+
+def epoch_lr(cfg: TrainConfig, epoch: int) -> float:
+    """The learning rate of 0-based ``epoch`` under ``cfg.lr_schedule``."""
+    if cfg.lr_schedule == "constant" or cfg.epochs == 1:
+        return cfg.lr
+    frac = epoch / (cfg.epochs - 1)
+    return cfg.lr * (cfg.lr_min_ratio + (1.0 - cfg.lr_min_ratio) * 0.5 * (1.0 + math.cos(math.pi * frac)))
 
 
 def _fmt(v) -> str:

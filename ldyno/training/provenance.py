@@ -1,6 +1,6 @@
 """What a checkpoint was trained on: one record per sequence (name, data set, synth.yaml), and the split check
-(:mod:`ldyno.splits`): training on a test seed or a replay of a real flight is an error, on a validation seed a
-loud warning."""
+(:mod:`ldyno.splits`): training on a test seed (or on a replay whose seed is not a training or validation seed) is
+an error, on a validation seed a loud warning."""
 
 from __future__ import annotations
 
@@ -34,20 +34,21 @@ def sequence_record(seq: Sequence) -> dict:
 
 
 def split_of(record: dict) -> str | None:
-    """'train' / 'validation' / 'test' for a synthetic sequence (a replay is 'test'), None for other data."""
+    """'train' / 'validation' / 'test' for a synthetic sequence, None for other data. A replay of a real flight
+    with a training or validation seed is in that split; with any other seed (or none) it is 'test'."""
     synth = record.get("synth")
     if synth is None:
         return None
-    if "replay" in synth:
-        return "test"
-    seed = synth.get("seed")
+    replay = "replay" in synth
+    seed = (synth["replay"].get("seed") if isinstance(synth["replay"], dict) else None) if replay \
+        else synth.get("seed")
     if not isinstance(seed, int):
-        return None
+        return "test" if replay else None
     for name, seeds in (("train", splits.TRAIN_SEEDS), ("validation", splits.VALIDATION_SEEDS),
                         ("test", splits.TEST_SEEDS)):
         if seed in seeds:
             return name
-    return None
+    return "test" if replay else None
 
 
 def check_split(records: list[dict], role: str) -> None:
@@ -57,14 +58,15 @@ def check_split(records: list[dict], role: str) -> None:
         s = split_of(r)
         where = Path(r["path"]) / SYNTH_YAML
         if s == "test":
-            what = "a replay of a real flight" if "replay" in r["synth"] else f"seed {r['synth']['seed']}"
+            what = ("a replay of a real flight with a seed outside the training and validation seeds"
+                    if "replay" in r["synth"] else f"seed {r['synth']['seed']}")
             raise InputError(f"{what} is test data (ldyno/splits.py: test seeds {splits.TEST_SEEDS.start}–"
-                             f"{splits.TEST_SEEDS.stop - 1} and replays); it cannot be used for {role}", where)
+                             f"{splits.TEST_SEEDS.stop - 1}, and replays with other seeds); it cannot be used for "
+                             f"{role}", where)
         if role == "train" and s == "validation":
-            log.warning("TRAINING ON VALIDATION SEED %s (%s): validation figures of this run are not held out",
-                        r["synth"]["seed"], r["path"])
+            log.warning("TRAINING ON A VALIDATION SEED (%s): validation figures of this run are not held out",
+                        r["path"])
         if role == "validation" and s == "train":
-            log.warning("VALIDATING ON TRAINING SEED %s (%s): the selection is not held out",
-                        r["synth"]["seed"], r["path"])
+            log.warning("VALIDATING ON A TRAINING SEED (%s): the selection is not held out", r["path"])
         if role == "train" and s is None and r["synth"] is not None:
             log.warning("synthetic sequence %s has a seed outside every split (ldyno/splits.py)", r["path"])

@@ -1,12 +1,20 @@
-"""The validation mask metric that picks the epoch: how many dynamic keypoints the learned mask keeps.
+"""The validation mask metrics that pick the epoch: which keypoints the learned mask keeps.
 
 On each validation sequence (synthetic, with the renderer's ``cam0/dynamic_mask``) the full-image ORB keypoints
 of every frame are detected once and flagged dynamic from the mask (ground truth used for this metric only,
 never as a training target). Each epoch the model scores every pair (previous frame, frame) as ``run`` does
 (the first frame paired with itself, scores smoothed across frames by ``val_smoothing``), keeps the top cells of
-``val_keep_ratio`` of the area (:func:`frontend.masking.select_cells`), and the metric is the mean over frames of
-the dynamic share of the kept keypoints, averaged over the sequences — below the full image's share (which a
-random mask of any area keeps on average) when the mask avoids moving objects.
+``val_keep_ratio`` of the area (:func:`frontend.masking.select_cells`), and per frame it scores the mask as a classifier of
+static keypoints:
+
+- ``val_dynamic_keypoint_ratio``: the dynamic share of the kept keypoints (1 − precision), below the full image's
+  share (which a random mask of any area keeps on average) when the mask avoids moving objects;
+- ``val_static_recall``: the share of the frame's static keypoints the mask keeps (a random mask keeps about
+  its area, ``val_keep_ratio``) — a mask that avoids moving objects by keeping textureless cells scores low here;
+- ``val_static_f1``: their harmonic mean 2PR/(P+R), the selection metric (higher is better): it rewards
+  avoiding moving objects and keeping the static features the estimator needs, in one number.
+
+Each is the mean over frames, averaged over the sequences.
 """
 
 from __future__ import annotations
@@ -72,15 +80,16 @@ def frame_scores(model, frames: np.ndarray, device, batch: int = 32) -> np.ndarr
 
 
 def mask_metric(model, vals: list[ValidationSequence], cfg: TrainConfig, device) -> dict:
-    """{val_dynamic_keypoint_ratio (learned mask), val_full_dynamic_ratio (full image), val_kept_keypoints}."""
+    """{val_dynamic_keypoint_ratio, val_static_recall, val_static_f1 (learned mask), val_full_dynamic_ratio
+    (full image), val_kept_keypoints}."""
     was = model.training
     model.eval()
-    learned, full, kept = [], [], []
+    learned, recall, full, kept = [], [], [], []
     try:
         for v in vals:
             raw = frame_scores(model, v.frames, device)
             prev = None
-            ratios, counts = [], []
+            ratios, recalls, counts = [], [], []
             for k in range(len(raw)):
                 s = raw[k]
                 if cfg.val_smoothing > 0 and prev is not None:
@@ -89,13 +98,20 @@ def mask_metric(model, vals: list[ValidationSequence], cfg: TrainConfig, device)
                 prev = s
                 keep = select_cells(s, cfg.val_keep_ratio, v.image_hw).ravel()
                 sel = keep[v.kp_cell[k]]
+                static = ~v.kp_dynamic[k]
                 if sel.any():
                     ratios.append(float(v.kp_dynamic[k][sel].mean()))
+                if static.any():
+                    recalls.append(float((sel & static).sum() / static.sum()))
                 counts.append(int(sel.sum()))
             learned.append(float(np.mean(ratios)) if ratios else 0.0)
+            recall.append(float(np.mean(recalls)) if recalls else 0.0)
             full.append(v.full_ratio)
             kept.append(float(np.mean(counts)))
     finally:
         model.train(was)
-    return {"val_dynamic_keypoint_ratio": float(np.mean(learned)), "val_full_dynamic_ratio": float(np.mean(full)),
-            "val_kept_keypoints": float(np.mean(kept))}
+    dyn, rec = float(np.mean(learned)), float(np.mean(recall))
+    prec = 1.0 - dyn
+    f1 = 2 * prec * rec / (prec + rec) if prec + rec > 0 else 0.0
+    return {"val_dynamic_keypoint_ratio": dyn, "val_static_recall": rec, "val_static_f1": f1,
+            "val_full_dynamic_ratio": float(np.mean(full)), "val_kept_keypoints": float(np.mean(kept))}

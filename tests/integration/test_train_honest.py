@@ -53,9 +53,13 @@ def test_test_split_is_refused(tiny_euroc, tmp_path, caplog):
     (d / "synth.yaml").write_text("seed: 300\nduration_s: 1.0\n")
     with pytest.raises(InputError, match="seed 300 is test data"):
         train(_cfg(), [open_sequence("euroc", d)], tmp_path / "r", progress=False, device="cpu")
-    (d / "synth.yaml").write_text("replay: {seed: 0}\n")
-    with pytest.raises(InputError, match="replay of a real flight is test data"):
-        train(_cfg(), [open_sequence("euroc", d)], tmp_path / "r", progress=False, device="cpu")
+    for replay_seed in (0, 300):      # the default replay seed and a test seed: test data
+        (d / "synth.yaml").write_text(f"replay: {{seed: {replay_seed}}}\n")
+        with pytest.raises(InputError, match="replay of a real flight with a seed outside"):
+            train(_cfg(), [open_sequence("euroc", d)], tmp_path / "r", progress=False, device="cpu")
+    from ldyno.training.provenance import split_of
+    assert split_of({"synth": {"replay": {"seed": 150}}}) == "train"
+    assert split_of({"synth": {"replay": {"seed": 250}}}) == "validation"
     (d / "synth.yaml").write_text("seed: 120\nduration_s: 1.0\n")
     r = train(_cfg(), [open_sequence("euroc", d)], tmp_path / "r", progress=False, device="cpu")
     from ldyno.model.checkpoint import load_checkpoint
@@ -75,5 +79,39 @@ def test_validation_metric_matches_the_full_image_at_keep_one(synth_short):
     assert v.full_ratio == pytest.approx(truth, abs=1e-12)
     m = mask_metric(LdynoNet(cfg.model), [v], cfg, "cpu")    # keeping everything keeps the full image's share
     assert m["val_dynamic_keypoint_ratio"] == pytest.approx(truth, abs=1e-12)
+    assert m["val_static_recall"] == pytest.approx(1.0, abs=1e-12)          # every static keypoint kept
+    assert m["val_static_f1"] == pytest.approx(2 * (1 - truth) / (2 - truth), abs=1e-12)   # 2PR/(P+R), R = 1
     half = mask_metric(LdynoNet(cfg.model), [v], _cfg(val_keep_ratio=0.5), "cpu")
     assert 0.3 * m["val_kept_keypoints"] < half["val_kept_keypoints"] < 0.8 * m["val_kept_keypoints"]
+    assert 0.3 < half["val_static_recall"] < 0.8                 # about the kept area's share of the keypoints
+
+
+def test_static_recall_counts_the_static_keypoints_a_mask_keeps():
+    """Hand-made frame: 4 static keypoints in cells 0, 0, 1, 2 and 2 dynamic in cell 3; a model whose scores keep
+    cells 0 and 3 (half the grid of 2×2) keeps 2 of 4 static and both dynamic: P 0.5, R 0.5, F1 0.5."""
+    import torch
+    from ldyno.training.validation import ValidationSequence
+
+    class Fixed(torch.nn.Module):
+        def attend(self, a, b):
+            s = torch.tensor([[0.4, 0.1], [0.1, 0.4]], dtype=torch.float64).expand(len(a), 2, 2)
+            return s, None, None
+
+    cfg = _cfg(val_keep_ratio=0.5, val_smoothing=0.0)
+    v = ValidationSequence(name="hand", frames=np.zeros((1, 4, 4), np.uint8), image_hw=(4, 4),
+                           kp_cell=[np.array([0, 0, 1, 2, 3, 3])],
+                           kp_dynamic=[np.array([False, False, False, False, True, True])], full_ratio=1 / 3)
+    m = mask_metric(Fixed(), [v], cfg, "cpu")
+    assert m["val_dynamic_keypoint_ratio"] == pytest.approx(0.5)
+    assert m["val_static_recall"] == pytest.approx(0.5)
+    assert m["val_static_f1"] == pytest.approx(0.5)
+
+
+def test_cosine_learning_rate_runs_from_lr_to_its_floor():
+    from ldyno.training.loop import epoch_lr
+    cfg = _cfg(lr=1e-3, lr_schedule="cosine", lr_min_ratio=0.1, epochs=5)
+    lrs = [epoch_lr(cfg, e) for e in range(5)]
+    assert lrs[0] == pytest.approx(1e-3) and lrs[-1] == pytest.approx(1e-4)
+    assert lrs[2] == pytest.approx(1e-4 + 0.9e-3 * 0.5)            # half way: cos(π/2) = 0
+    assert all(a > b for a, b in zip(lrs, lrs[1:]))
+    assert epoch_lr(_cfg(lr=1e-3, epochs=5), 3) == 1e-3             # constant
