@@ -77,7 +77,9 @@ class VioConfig:
     window_prior: str = "diagonal"        # windowed: what a new window starts from: "joint" (the old window
                                           #   marginalised onto the newest state and live landmarks, correlations
                                           #   kept) | "diagonal" (each variable's marginal covariance on its own)
-    factorization: str = "QR"             # iSAM2 factorisation, "QR" (robust) or "CHOLESKY" (faster, can fail)
+    factorization: str = "CHOLESKY"       # iSAM2 factorisation: "CHOLESKY" (half the time of QR per frame on the
+                                          #   validation replay, same trajectory, no reset there) or "QR" (more
+                                          #   robust on near-singular systems; a failure restarts the window)
     rot_sigma_rad: float = 0.02           # two-view rotation sigma (per axis) at ref_inliers inliers
     dir_sigma_rad: float = 0.05           # two-view translation-direction sigma (per tangent axis) at ref_inliers
     ref_inliers: int = 100                # inlier count at which the two sigmas above apply (sigma ∝ √(ref/n) below it)
@@ -131,8 +133,11 @@ class VioConfig:
     landmark_max_obs: int = 10            # a landmark takes at most this many observations; a track that goes on
                                           #   starts a new one (KLT tracks last hundreds of frames: one landmark
                                           #   over them all ties every state it saw into one dense clique)
-    max_landmarks: int = 120              # at most this many landmarks are tracked at once …
-    max_new_landmarks: int = 25           # … and at most this many created per keyframe (longest tracks first)
+    max_landmarks: int = 60               # at most this many landmarks are tracked at once … (validation replay,
+                                          #   full image: 120 → 0.137 m ATE, 60 ms backend p99 with QR; 60 →
+                                          #   0.116 m, 20 ms with QR, 12 ms with Cholesky; 40 → 0.24 m, a reset)
+    max_new_landmarks: int = 25           # … and at most this many created per keyframe (longest tracks first;
+                                          #   15 starved the ramp-in of a 3 s fisheye test sequence: it diverged)
 
     def __post_init__(self) -> None:
         if not self.lag_s > 0:
@@ -214,6 +219,12 @@ class VioSmoother:
         p.setFactorization(config.factorization)
         p.enablePartialRelinearizationCheck = config.partial_relinearization_check
         self._isam_params = p
+        q = gtsam.ISAM2Params()               # the same with QR: what a failed Cholesky window is solved again with
+        q.setRelinearizeThreshold(config.relinearize_threshold)
+        q.relinearizeSkip = config.relinearize_skip
+        q.setFactorization("QR")
+        q.enablePartialRelinearizationCheck = config.partial_relinearization_check
+        self._qr_params = q
         self._fixed_lag = config.smoother == "fixed_lag"
         self._smoother = self._new_smoother()
         self._link_noise = gtsam.noiseModel.Isotropic.Sigma(6, config.extrinsic_sigma)
@@ -235,6 +246,7 @@ class VioSmoother:
         self._reason = "no_result"
         self.gated_out = 0                    # of those, two-view results rejected by the IMU gate
         self.resets = 0                       # numerical failures of the smoother (window restarted)
+        self.refactorizations = 0             # Cholesky failures solved again with QR (nothing lost, no reset)
         self.zupts = 0                        # frames that received a zero-velocity update
         self._window_t0 = 0.0                 # start time (s) of the current window
         self._newest: dict[int, tuple] = {}   # state number → its value right after it was added
@@ -348,14 +360,14 @@ class VioSmoother:
             for _ in range(self.config.extra_iterations):
                 self._smoother.update()
             nav, b = self._read(k)
-        except RuntimeError as exc:  # gtsam's IndeterminantLinearSystemException: restart the window
-            nav, b = self._reset(k, x_pred, b_prev, ts, exc)
+        except RuntimeError as exc:  # gtsam's IndeterminantLinearSystemException: QR, else restart the window
+            nav, b = self._recover(k, x_pred, b_prev, ts, exc)
         else:
             if self.config.smoother == "windowed" and ts - self._window_t0 >= self.config.window_s:
                 try:
                     self._rewindow(k, nav, b, ts)
                 except RuntimeError as exc:
-                    nav, b = self._reset(k, nav, b, ts, exc)
+                    nav, b = self._recover(k, nav, b, ts, exc)
         self._last = (nav, b)
         self._lm_point.clear()               # landmark positions are re-read from the smoother when next needed
         self._newest[k] = (nav.pose().matrix(), nav.velocity(), b.gyroscope(), b.accelerometer())
@@ -492,7 +504,7 @@ class VioSmoother:
                 continue
             tr = [o for o in self._tracks.get(tid, []) if o[0] >= self._oldest]   # states still in the window
             tr.append((k, xy))
-            self._tracks[tid] = tr
+            self._tracks[tid] = tr[-cfg.landmark_max_obs:]   # a new landmark starts from its latest observations
         # new landmarks from the longest tracks with enough observations (capped)
         cand = sorted((t for t, tr in self._tracks.items() if t in live and len(tr) >= cfg.landmark_min_obs),
                       key=lambda t: (-len(self._tracks[t]), t))
@@ -598,6 +610,22 @@ class VioSmoother:
         points = [(lm, sm.calculateEstimatePoint3(L(lm))) for lm in live]
         lm_priors = [gtsam.PriorFactorPoint3(L(lm), p, gauss(sm.marginalCovariance(L(lm)))) for lm, p in points]
         self._start_window(k, ts, nav, b, priors, points, lm_priors)
+
+    def _recover(self, k: int, x_pred: gtsam.NavState, b_prev, ts: float, exc: Exception):
+        """After a failed update: a Cholesky iSAM2 window is solved again, all its factors at its linearisation
+        point, with QR (squared condition numbers are what break Cholesky; the window keeps every factor and
+        continues with QR until the next window); otherwise, or if QR fails too, :meth:`_reset`."""
+        if self.config.factorization == "CHOLESKY" and not self._fixed_lag:
+            try:
+                self._smoother = self._smoother.rebuilt(self._qr_params)
+                nav_b = self._read(k)
+            except RuntimeError as exc2:
+                exc = exc2
+            else:
+                self.refactorizations += 1
+                log.info("vio: Cholesky failed at frame %d; the window was solved again with QR", k)
+                return nav_b
+        return self._reset(k, x_pred, b_prev, ts, exc)
 
     def _reset(self, k: int, x_pred: gtsam.NavState, b_prev, ts: float, exc: Exception):
         """Restart the smoother at state ``k`` (IMU prediction, reset priors) after a numerical failure.
@@ -705,6 +733,20 @@ class _Isam2Window:
 
     def getFactors(self):
         return self._isam.getFactorsUnsafe()
+
+    def rebuilt(self, params: gtsam.ISAM2Params) -> "_Isam2Window":
+        """A new window with ``params`` holding every factor and variable of this one (also after a failed
+        update: iSAM2 takes the new factors and values in before it eliminates), solved at its linearisation
+        point."""
+        graph = gtsam.NonlinearFactorGraph()
+        factors = self._isam.getFactorsUnsafe()
+        for i in range(factors.size()):
+            f = factors.at(i)
+            if f is not None:
+                graph.add(f)
+        new = _Isam2Window(params)
+        new.update(graph, self._isam.getLinearizationPoint())
+        return new
 
 
 def benchmark(n_frames: int = 400, *, rate_hz: float = 20.0, imu_rate_hz: float = 200.0,

@@ -77,6 +77,19 @@ def test_vio_with_exact_constraints_beats_imu_only_tenfold(flight):
     assert n_none > 0 and s.tracking_failures == n_none and s.resets == 0   # the still start only
 
 
+def test_cholesky_windows_fall_back_to_qr_without_losing_the_window(flight):
+    """Exact two-view constraints alone (no landmarks) make windows whose Cholesky factorisation fails (measured:
+    twice in 30 s, right after a new window starts); each is solved again with QR, so the default (Cholesky)
+    gives QR's trajectory with no reset."""
+    m, noise, gts, _, _ = flight
+    chol, s_chol, _ = _run_vio(m, noise, gts, VioConfig(factorization="CHOLESKY", **GT_START))
+    qr, s_qr, _ = _run_vio(m, noise, gts, VioConfig(factorization="QR", **GT_START))
+    assert s_chol.refactorizations >= 1          # the fallback ran (measured 2); QR never needs it
+    assert s_chol.resets == 0 and s_qr.resets == 0 and s_qr.refactorizations == 0
+    diff = np.linalg.norm(chol.T_world_body[:, :3, 3] - qr.T_world_body[:, :3, 3], axis=1)
+    assert diff.max() < 1e-3, diff.max()
+
+
 def test_vio_with_noisy_constraints_and_outliers_beats_imu_only_threefold(flight):
     m, noise, gts, _, imu_only = flight
     cfg = VioConfig(rot_sigma_rad=np.radians(2), dir_sigma_rad=np.radians(10), **GT_START)
