@@ -29,7 +29,8 @@ class ConsistencyConfig:
     consistent_px: float = 1.0    # Sampson distance (px, undistorted) below which a match is consistent
     inconsistent_px: float = 2.0  # ... above which it is inconsistent (between: no label)
     min_translation_m: float = 0.002  # below this baseline use the rotation-only (homography) error instead
-    unlabelled_target: float = 0.5    # target of cells without matches: neutral, below consistent textured cells
+    unlabelled_target: float = 0.25   # target of cells without matches: below consistent textured cells (at 0.5 the
+                                      #   mask learnt to keep textureless cells: validation informedness 0.29 vs 0.37)
     unlabelled_weight: float = 0.1    # ... and its BCE weight (0 = ignore cells without matches)
     inconsistent_weight: float = 4.0  # BCE weight of a fully inconsistent cell (linear in 1 − target from 1):
                                       # moving objects look consistent in some pairs, so their evidence counts more
@@ -60,9 +61,10 @@ class TrainConfig:
                                   #   (an evaluation aid, never the default)
     val_keep_ratio: float = 0.51  # validation mask metric (--val-path sequences): the mask's kept area, as run's
     val_smoothing: float = 0.9    # ... and its attention smoothing (run's attention_smoothing default)
-    val_select: Literal["static_f1", "dynamic_ratio"] = "static_f1"  # the metric that picks RUN/best.pt: the
-                                  #   mask's F1 as a static-keypoint classifier (highest), or the dynamic share of
-                                  #   its keypoints alone (lowest; blind to a mask that keeps textureless cells)
+    val_select: Literal["informedness", "dynamic_ratio"] = "informedness"  # the metric that picks RUN/best.pt:
+                                  #   static recall − dynamic recall of the mask (highest; 0 = full image or
+                                  #   random), or the dynamic share of its keypoints alone (lowest; blind to a
+                                  #   mask that keeps textureless cells)
     seed: int = 0                 # seeds weights, data order and augmentation
     augment: AugmentConfig = field(default_factory=AugmentConfig)          # photometric augmentation
     consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)  # consistency labels

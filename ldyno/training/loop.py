@@ -41,9 +41,10 @@ BEST_CHECKPOINT = "best.pt"
 ESTIMATE_CACHE = "proxy_start_states"   # RUN/<this>/: the VIO estimates behind the proxies (cfg.proxy_init vio)
 LOG_COLUMNS = ("epoch", "lr", "train_loss", "val_loss", "val_pose_loss", "val_consistency_loss",
                "t_err_proxy_m", "r_err_proxy_deg", "t_err_gt_m", "r_err_gt_deg",
-               "val_dynamic_keypoint_ratio", "val_static_recall", "val_static_f1", "val_full_dynamic_ratio",
+               "val_dynamic_keypoint_ratio", "val_static_recall", "val_dynamic_recall",
+               "val_informedness", "val_full_dynamic_ratio",
                "best", "seconds")
-SELECTION_KEYS = {"static_f1": ("val_static_f1", -1.0), "dynamic_ratio": ("val_dynamic_keypoint_ratio", 1.0)}
+SELECTION_KEYS = {"informedness": ("val_informedness", -1.0), "dynamic_ratio": ("val_dynamic_keypoint_ratio", 1.0)}
                                         # cfg.val_select → (log column, sign: the best epoch minimises sign·value)
 RESUMABLE_KEYS = ("epochs",)   # the only config keys a --resume may change
 
@@ -146,7 +147,7 @@ def train(cfg: TrainConfig, sequences: Seq[Sequence], out: str | Path, *, resume
     each process trains on its shard with DDP and rank 0 writes the files.
 
     ``val_sequences`` (synthetic, with dynamic masks): the mask metric of :mod:`ldyno.training.validation`
-    after every epoch; the best epoch by ``cfg.val_select`` (default: the highest static-keypoint F1) is also
+    after every epoch; the best epoch by ``cfg.val_select`` (default: the highest informedness) is also
     written to RUN/best.pt (without them: the lowest val_loss). ``estimate_cache``: folder for the VIO start states of the proxies (default RUN/proxy_start_states).
     The sequences' records (name, synth.yaml) go into the checkpoint; test data (ldyno/splits.py) is refused."""
     cfg = cfg.validate()
@@ -256,8 +257,9 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequence
             bar.write(f"epoch {epoch + 1}/{cfg.epochs}: train {row['train_loss']:.4f}  val {row['val_loss']:.4f}"
                       f"  t_err {row['t_err_proxy_m'] * 100:.2f} cm  r_err {row['r_err_proxy_deg']:.3f} deg"
                       + (f"  val dynamic ratio {row['val_dynamic_keypoint_ratio']:.3f} (full image "
-                         f"{row['val_full_dynamic_ratio']:.3f})  static recall {row['val_static_recall']:.3f}"
-                         f"  static F1 {row['val_static_f1']:.3f}" if vals else "") + ("  best" if row["best"] else ""))
+                         f"{row['val_full_dynamic_ratio']:.3f})  static / dynamic recall {row['val_static_recall']:.3f} / "
+                         f"{row['val_dynamic_recall']:.3f}  informedness {row['val_informedness']:.3f}"
+                         if vals else "") + ("  best" if row["best"] else ""))
     bar.close()
     ddp.barrier(info)
     digest = weights_sha256(model)

@@ -11,8 +11,11 @@ static keypoints:
   share (which a random mask of any area keeps on average) when the mask avoids moving objects;
 - ``val_static_recall``: the share of the frame's static keypoints the mask keeps (a random mask keeps about
   its area, ``val_keep_ratio``) — a mask that avoids moving objects by keeping textureless cells scores low here;
-- ``val_static_f1``: their harmonic mean 2PR/(P+R), the selection metric (higher is better): it rewards
-  avoiding moving objects and keeping the static features the estimator needs, in one number.
+- ``val_dynamic_recall``: the share of the frame's dynamic keypoints it keeps (random: about its area too);
+- ``val_informedness``: static recall − dynamic recall (Youden's J of the mask as a static-keypoint classifier),
+  the selection metric (higher is better): 0 for the full image and, on average, for a random mask of any area;
+  1 for a mask that keeps every static keypoint and no dynamic one. It rewards avoiding moving objects and keeping
+  the static features the estimator needs, in one chance-corrected number.
 
 Each is the mean over frames, averaged over the sequences.
 """
@@ -80,16 +83,16 @@ def frame_scores(model, frames: np.ndarray, device, batch: int = 32) -> np.ndarr
 
 
 def mask_metric(model, vals: list[ValidationSequence], cfg: TrainConfig, device) -> dict:
-    """{val_dynamic_keypoint_ratio, val_static_recall, val_static_f1 (learned mask), val_full_dynamic_ratio
-    (full image), val_kept_keypoints}."""
+    """{val_dynamic_keypoint_ratio, val_static_recall, val_dynamic_recall, val_informedness (learned mask),
+    val_full_dynamic_ratio (full image), val_kept_keypoints}."""
     was = model.training
     model.eval()
-    learned, recall, full, kept = [], [], [], []
+    learned, recall, drecall, full, kept = [], [], [], [], []
     try:
         for v in vals:
             raw = frame_scores(model, v.frames, device)
             prev = None
-            ratios, recalls, counts = [], [], []
+            ratios, recalls, drecalls, counts = [], [], [], []
             for k in range(len(raw)):
                 s = raw[k]
                 if cfg.val_smoothing > 0 and prev is not None:
@@ -103,15 +106,17 @@ def mask_metric(model, vals: list[ValidationSequence], cfg: TrainConfig, device)
                     ratios.append(float(v.kp_dynamic[k][sel].mean()))
                 if static.any():
                     recalls.append(float((sel & static).sum() / static.sum()))
+                if (~static).any():
+                    drecalls.append(float((sel & ~static).sum() / (~static).sum()))
                 counts.append(int(sel.sum()))
             learned.append(float(np.mean(ratios)) if ratios else 0.0)
             recall.append(float(np.mean(recalls)) if recalls else 0.0)
+            drecall.append(float(np.mean(drecalls)) if drecalls else 0.0)
             full.append(v.full_ratio)
             kept.append(float(np.mean(counts)))
     finally:
         model.train(was)
-    dyn, rec = float(np.mean(learned)), float(np.mean(recall))
-    prec = 1.0 - dyn
-    f1 = 2 * prec * rec / (prec + rec) if prec + rec > 0 else 0.0
-    return {"val_dynamic_keypoint_ratio": dyn, "val_static_recall": rec, "val_static_f1": f1,
+    rec, drec = float(np.mean(recall)), float(np.mean(drecall))
+    return {"val_dynamic_keypoint_ratio": float(np.mean(learned)), "val_static_recall": rec,
+            "val_dynamic_recall": drec, "val_informedness": rec - drec,
             "val_full_dynamic_ratio": float(np.mean(full)), "val_kept_keypoints": float(np.mean(kept))}

@@ -80,7 +80,8 @@ def test_validation_metric_matches_the_full_image_at_keep_one(synth_short):
     m = mask_metric(LdynoNet(cfg.model), [v], cfg, "cpu")    # keeping everything keeps the full image's share
     assert m["val_dynamic_keypoint_ratio"] == pytest.approx(truth, abs=1e-12)
     assert m["val_static_recall"] == pytest.approx(1.0, abs=1e-12)          # every static keypoint kept
-    assert m["val_static_f1"] == pytest.approx(2 * (1 - truth) / (2 - truth), abs=1e-12)   # 2PR/(P+R), R = 1
+    assert m["val_dynamic_recall"] == pytest.approx(1.0, abs=1e-12)
+    assert m["val_informedness"] == pytest.approx(0.0, abs=1e-12)          # the full image is uninformed
     half = mask_metric(LdynoNet(cfg.model), [v], _cfg(val_keep_ratio=0.5), "cpu")
     assert 0.3 * m["val_kept_keypoints"] < half["val_kept_keypoints"] < 0.8 * m["val_kept_keypoints"]
     assert 0.3 < half["val_static_recall"] < 0.8                 # about the kept area's share of the keypoints
@@ -88,13 +89,17 @@ def test_validation_metric_matches_the_full_image_at_keep_one(synth_short):
 
 def test_static_recall_counts_the_static_keypoints_a_mask_keeps():
     """Hand-made frame: 4 static keypoints in cells 0, 0, 1, 2 and 2 dynamic in cell 3; a model whose scores keep
-    cells 0 and 3 (half the grid of 2×2) keeps 2 of 4 static and both dynamic: P 0.5, R 0.5, F1 0.5."""
+    cells 0 and 3 (half the grid of 2×2) keeps 2 of 4 static and both dynamic: informedness 0.5 − 1 = −0.5;
+    the opposite scores keep 2 of 4 static and no dynamic: 0.5 − 0 = 0.5."""
     import torch
     from ldyno.training.validation import ValidationSequence
 
     class Fixed(torch.nn.Module):
+        flip = False
+
         def attend(self, a, b):
-            s = torch.tensor([[0.4, 0.1], [0.1, 0.4]], dtype=torch.float64).expand(len(a), 2, 2)
+            s = torch.tensor([[0.1, 0.4], [0.4, 0.1]] if self.flip else [[0.4, 0.1], [0.1, 0.4]],
+                             dtype=torch.float64).expand(len(a), 2, 2)
             return s, None, None
 
     cfg = _cfg(val_keep_ratio=0.5, val_smoothing=0.0)
@@ -103,8 +108,13 @@ def test_static_recall_counts_the_static_keypoints_a_mask_keeps():
                            kp_dynamic=[np.array([False, False, False, False, True, True])], full_ratio=1 / 3)
     m = mask_metric(Fixed(), [v], cfg, "cpu")
     assert m["val_dynamic_keypoint_ratio"] == pytest.approx(0.5)
-    assert m["val_static_recall"] == pytest.approx(0.5)
-    assert m["val_static_f1"] == pytest.approx(0.5)
+    assert m["val_static_recall"] == pytest.approx(0.5) and m["val_dynamic_recall"] == pytest.approx(1.0)
+    assert m["val_informedness"] == pytest.approx(-0.5)
+    Fixed.flip = True
+    m = mask_metric(Fixed(), [v], cfg, "cpu")
+    assert m["val_dynamic_keypoint_ratio"] == pytest.approx(0.0)
+    assert m["val_static_recall"] == pytest.approx(0.5) and m["val_dynamic_recall"] == pytest.approx(0.0)
+    assert m["val_informedness"] == pytest.approx(0.5)
 
 
 def test_cosine_learning_rate_runs_from_lr_to_its_floor():
