@@ -37,8 +37,9 @@ class KltConfig:
     ransac_px: float = 1.0           # fundamental-matrix RANSAC threshold (pixels at the focal length) …
     min_ransac: int = 12             # … applied when at least this many tracks survive (fewer: none ended by it)
     border_px: int = 8               # a point this close to the image border ends its track
-    mask_ends_tracks: bool = True    # a track whose point leaves the keep mask ends (False: the mask only says
-                                     #   where tracks start; a track lives while KLT and RANSAC keep it)
+    mask_ends_tracks: bool = False   # True: a track whose point leaves the keep mask ends; False: the mask only
+                                     #   says where tracks start, a track lives while KLT and RANSAC keep it
+                                     #   (validation replay, shipped checkpoint: 0.095 m vs 0.144 m with True)
 
     def __post_init__(self) -> None:
         if self.max_tracks < 1 or self.window_px < 3 or self.levels < 0:

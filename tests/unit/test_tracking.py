@@ -46,7 +46,7 @@ def test_tracks_follow_a_subpixel_shift_and_keep_their_ids():
 
 def test_the_mask_ends_tracks_and_spacing_and_cap_hold():
     img0 = _texture(1)
-    t = KltTracker(KltConfig(max_tracks=20, min_distance_px=40), _undistort, F)
+    t = KltTracker(KltConfig(max_tracks=20, min_distance_px=40, mask_ends_tracks=True), _undistort, F)
     ids, p = t.step(img0, _grid(20))
     assert len(ids) == 20                                            # the cap
     d = np.linalg.norm(p[:, None] - p[None], axis=2) + np.eye(len(p)) * 1e9
