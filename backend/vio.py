@@ -25,9 +25,11 @@ Smoothers (``VioConfig.smoother``):
 - ``"fixed_lag"``: GTSAM ``IncrementalFixedLagSmoother`` with lag ``lag_s``; states that leave the
   window keep their last smoothed value. Less accurate here: the direction factor is very nonlinear at
   frame-to-frame baselines of a few centimetres and marginals freeze its linearisation.
-All use QR factorisation: with Cholesky, iSAM2 raised IndeterminantLinearSystem on plain IMU chains
-(weakly observed global position/yaw next to 5e10-information bias links). Should GTSAM still fail, the
-window restarts from the IMU prediction (``resets``).
+Factorisation (``VioConfig.factorization``): Cholesky by default (half the time of QR per frame). Cholesky squares
+condition numbers and can raise IndeterminantLinearSystem (weakly observed global position/yaw next to
+5e10-information bias links); the iSAM2 window is then solved again with QR, every factor kept, and goes on with QR
+until the next window (``refactorizations``). Should QR fail too (or the fixed-lag smoother fail), the window
+restarts from the IMU prediction (``resets``).
 
 IMU noise: the data's densities (EuRoC ``sensor.yaml``) times ``gyro_noise_scale`` / ``accel_noise_scale`` and
 the walks times ``gyro_walk_scale`` / ``accel_walk_scale`` (all 1 by default: inflating the white noise 20×/40×,
@@ -213,18 +215,8 @@ class VioSmoother:
         self._T_bc = gtsam.Pose3(check_pose(T_body_cam, "T_body_cam"))
         self._pim = gtsam.PreintegratedImuMeasurements(make_params(noise, T_body_imu),
                                                        gtsam.imuBias.ConstantBias())
-        p = gtsam.ISAM2Params()
-        p.setRelinearizeThreshold(config.relinearize_threshold)
-        p.relinearizeSkip = config.relinearize_skip
-        p.setFactorization(config.factorization)
-        p.enablePartialRelinearizationCheck = config.partial_relinearization_check
-        self._isam_params = p
-        q = gtsam.ISAM2Params()               # the same with QR: what a failed Cholesky window is solved again with
-        q.setRelinearizeThreshold(config.relinearize_threshold)
-        q.relinearizeSkip = config.relinearize_skip
-        q.setFactorization("QR")
-        q.enablePartialRelinearizationCheck = config.partial_relinearization_check
-        self._qr_params = q
+        self._isam_params = _isam2_params(config, config.factorization)
+        self._qr_params = _isam2_params(config, "QR")   # what a failed Cholesky window is solved again with
         self._fixed_lag = config.smoother == "fixed_lag"
         self._smoother = self._new_smoother()
         self._link_noise = gtsam.noiseModel.Isotropic.Sigma(6, config.extrinsic_sigma)
@@ -698,6 +690,16 @@ class VioSmoother:
         i = int(np.searchsorted(self._imu_t, t_ns, side="right")) - 1
         if i > 0:
             self._imu_t, self._imu_g, self._imu_a = self._imu_t[i:], self._imu_g[i:], self._imu_a[i:]
+
+
+def _isam2_params(config: VioConfig, factorization: str) -> gtsam.ISAM2Params:
+    """iSAM2 parameters from ``config`` with the given factorisation ("QR" or "CHOLESKY")."""
+    p = gtsam.ISAM2Params()
+    p.setRelinearizeThreshold(config.relinearize_threshold)
+    p.relinearizeSkip = config.relinearize_skip
+    p.setFactorization(factorization)
+    p.enablePartialRelinearizationCheck = config.partial_relinearization_check
+    return p
 
 
 class _Isam2Window:

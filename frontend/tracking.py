@@ -22,6 +22,7 @@ from typing import Callable, Optional
 import cv2
 import numpy as np
 
+from frontend.detectors import in_mask
 from frontend.errors import FrontendError
 
 
@@ -73,16 +74,18 @@ class KltTracker:
         h, w = img.shape
         ids, pts = self._follow(img) if self._prev is not None and len(self._pts) else (self._ids[:0], self._pts[:0])
         if len(pts):
-            b = self.config.border_px
-            keep = (pts[:, 0] >= b) & (pts[:, 0] < w - b) & (pts[:, 1] >= b) & (pts[:, 1] < h - b)
+            keep = self._inside(pts, (h, w))
             if mask is not None and self.config.mask_ends_tracks and keep.any():
-                r = np.clip(np.round(pts[:, 1]).astype(int), 0, h - 1)
-                c = np.clip(np.round(pts[:, 0]).astype(int), 0, w - 1)
-                keep &= np.asarray(mask, bool)[r, c]
+                keep &= in_mask(pts, np.asarray(mask, bool))
             ids, pts = ids[keep], pts[keep]
         ids, pts = self._seed(ids, pts, np.asarray(keypoints_px, np.float32).reshape(-1, 2), (h, w))
         self._prev, self._ids, self._pts = img, ids, pts
         return ids.copy(), pts.astype(np.float64)
+
+    def _inside(self, pts: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
+        """bool (K,): the point is at least ``border_px`` inside the image."""
+        b = self.config.border_px
+        return (pts[:, 0] >= b) & (pts[:, 0] < hw[1] - b) & (pts[:, 1] >= b) & (pts[:, 1] < hw[0] - b)
 
     def _follow(self, img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         cfg = self.config
@@ -111,8 +114,7 @@ class KltTracker:
         if room <= 0 or len(kp) == 0:
             return ids, pts
         h, w = hw
-        b = cfg.border_px
-        kp = kp[(kp[:, 0] >= b) & (kp[:, 0] < w - b) & (kp[:, 1] >= b) & (kp[:, 1] < h - b)]
+        kp = kp[self._inside(kp, hw)]
         occupied = np.zeros((h, w), np.uint8)
         r = max(int(round(cfg.min_distance_px)), 1)
         for x, y in pts:

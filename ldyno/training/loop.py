@@ -27,7 +27,7 @@ from ldyno.outdir import atomic_write_bytes, atomic_write_text
 from ldyno.training import ddp
 from ldyno.training.config import TrainConfig
 from ldyno.training.dataset import (SequenceData, label_precision_recall, load_sequence_data, make_batch,
-                                    photometric_augment, split_windows)
+                                    photometric_augment, split_windows, uses_labels)
 from ldyno.training.geometry import pose_errors
 from ldyno.training.losses import consistency_loss, pose_loss
 
@@ -88,7 +88,7 @@ def _run_batches(model, data, windows, cfg: TrainConfig, device, *, train: bool,
     """One pass over ``windows``; returns summed losses and per-pair predictions (validation)."""
     sums = {"loss": 0.0, "pose": 0.0, "cons": 0.0, "n": 0}
     preds, proxies, gts = [], [], []
-    use_cons = cfg.objective in ("pose+consistency", "consistency")
+    use_cons = uses_labels(cfg)
     use_pose = cfg.objective in ("pose", "pose+consistency")
     for i in range(0, len(windows), cfg.batch_size):
         batch = make_batch(data, windows[i:i + cfg.batch_size], cfg.window)
@@ -211,8 +211,9 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequence
                unit="step")
     for epoch in range(start, cfg.epochs):
         t0 = time.perf_counter()
+        lr = epoch_lr(cfg, epoch)
         for group in opt.param_groups:
-            group["lr"] = epoch_lr(cfg, epoch)
+            group["lr"] = lr
         perm = np.random.default_rng([cfg.seed, epoch]).permutation(len(train_w))
         mine = [train_w[j] for j in perm[info.rank::info.world_size][:per_rank]]
         gen = torch.Generator().manual_seed(int(np.random.default_rng([cfg.seed, epoch, info.rank, 7])
@@ -223,7 +224,7 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequence
         tot = ddp.all_reduce_sum(torch.tensor([tr["loss"], tr["n"]], dtype=torch.float64), info)
         net.eval()
         va = _run_batches(model, data, val_w, cfg, dev, train=False)
-        row = {"epoch": epoch + 1, "lr": epoch_lr(cfg, epoch), "train_loss": float(tot[0] / tot[1]),
+        row = {"epoch": epoch + 1, "lr": lr, "train_loss": float(tot[0] / tot[1]),
                "val_loss": va["loss"] / va["n"], "val_pose_loss": va["pose"] / va["n"],
                "val_consistency_loss": (va["cons"] / va["n"]) if cfg.objective != "pose" else None}
         pred, prox = np.concatenate(va["preds"]), np.concatenate(va["proxies"])

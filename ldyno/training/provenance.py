@@ -40,8 +40,10 @@ def split_of(record: dict) -> str | None:
     if synth is None:
         return None
     replay = "replay" in synth
-    seed = (synth["replay"].get("seed") if isinstance(synth["replay"], dict) else None) if replay \
-        else synth.get("seed")
+    if replay:
+        seed = synth["replay"].get("seed") if isinstance(synth["replay"], dict) else None
+    else:
+        seed = synth.get("seed")
     if not isinstance(seed, int):
         return "test" if replay else None
     for name, seeds in (("train", splits.TRAIN_SEEDS), ("validation", splits.VALIDATION_SEEDS),
