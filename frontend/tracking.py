@@ -10,7 +10,7 @@ one included — and are then followed by KLT, as VINS-Mono, Kimera-VIO and Open
 Per frame (:meth:`KltTracker.step`): live tracks are followed forward and back (a track whose point does not come
 back within ``fb_max_px`` ends); the survivors must be RANSAC inliers of one fundamental matrix (``ransac_px``, on
 undistorted points: moving objects and slips end there); tracks that leave the image end (and those that leave the
-keep mask, with ``mask_ends_tracks``); then new tracks start at the strongest keypoints — the detector's, inside the
+keep mask for ``mask_end_frames`` frames in a row, when that is > 0); then new tracks start at the strongest keypoints — the detector's, inside the
 keep mask — no closer than ``min_distance_px`` to a live one, up to ``max_tracks``.
 """
 
@@ -38,13 +38,16 @@ class KltConfig:
     ransac_px: float = 1.0           # fundamental-matrix RANSAC threshold (pixels at the focal length) …
     min_ransac: int = 12             # … applied when at least this many tracks survive (fewer: none ended by it)
     border_px: int = 8               # a point this close to the image border ends its track
-    mask_ends_tracks: bool = False   # True: a track whose point leaves the keep mask ends; False: the mask only
-                                     #   says where tracks start, a track lives while KLT and RANSAC keep it
-                                     #   (validation replay, shipped checkpoint: 0.095 m vs 0.144 m with True)
+    mask_end_frames: int = 0         # a track whose point lies outside the keep mask in this many frames in a row
+                                     #   ends; 0: the mask only says where tracks start, a track lives while KLT
+                                     #   and RANSAC keep it; 1: a track ends where it leaves the mask. Validation
+                                     #   replays 200/201/202, ATE m: 0 → 0.095/0.093/0.084, 5 → 0.090/0.126/0.100,
+                                     #   1 → 0.144 on 200 (the kept cells change from frame to frame)
 
     def __post_init__(self) -> None:
-        if self.max_tracks < 1 or self.window_px < 3 or self.levels < 0:
-            raise FrontendError("KltConfig: max_tracks >= 1, window_px >= 3 and levels >= 0 are required")
+        if self.max_tracks < 1 or self.window_px < 3 or self.levels < 0 or self.mask_end_frames < 0:
+            raise FrontendError("KltConfig: max_tracks >= 1, window_px >= 3, levels >= 0 and mask_end_frames >= 0 "
+                                "are required")
         if not (self.fb_max_px > 0 and self.ransac_px > 0 and self.min_distance_px >= 0):
             raise FrontendError("KltConfig: fb_max_px and ransac_px must be > 0, min_distance_px >= 0")
 
@@ -60,6 +63,7 @@ class KltTracker:
         self._prev: Optional[np.ndarray] = None      # previous image, uint8 H×W
         self._ids = np.zeros(0, np.int64)            # live track ids
         self._pts = np.zeros((0, 2), np.float32)     # their points in the previous image, px
+        self._out = np.zeros(0, np.int32)            # frames in a row each has been outside the keep mask
         self._next_id = 0
         self._criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
 
@@ -72,14 +76,20 @@ class KltTracker:
         if img.ndim != 2 or img.dtype != np.uint8:
             raise FrontendError(f"KLT needs a uint8 H×W image, got {img.dtype} {img.shape}")
         h, w = img.shape
-        ids, pts = self._follow(img) if self._prev is not None and len(self._pts) else (self._ids[:0], self._pts[:0])
+        if self._prev is not None and len(self._pts):
+            ids, pts, out = self._follow(img)
+        else:
+            ids, pts, out = self._ids[:0], self._pts[:0], self._out[:0]
         if len(pts):
             keep = self._inside(pts, (h, w))
-            if mask is not None and self.config.mask_ends_tracks and keep.any():
-                keep &= in_mask(pts, np.asarray(mask, bool))
-            ids, pts = ids[keep], pts[keep]
+            n_end = self.config.mask_end_frames
+            if mask is not None and n_end > 0:
+                out = np.where(in_mask(pts, np.asarray(mask, bool)), 0, out + 1).astype(np.int32)
+                keep &= out < n_end
+            ids, pts, out = ids[keep], pts[keep], out[keep]
         ids, pts = self._seed(ids, pts, np.asarray(keypoints_px, np.float32).reshape(-1, 2), (h, w))
-        self._prev, self._ids, self._pts = img, ids, pts
+        out = np.concatenate([out, np.zeros(len(ids) - len(out), np.int32)])    # new tracks start inside the mask
+        self._prev, self._ids, self._pts, self._out = img, ids, pts, out
         return ids.copy(), pts.astype(np.float64)
 
     def _inside(self, pts: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
@@ -87,7 +97,7 @@ class KltTracker:
         b = self.config.border_px
         return (pts[:, 0] >= b) & (pts[:, 0] < hw[1] - b) & (pts[:, 1] >= b) & (pts[:, 1] < hw[0] - b)
 
-    def _follow(self, img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _follow(self, img: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         cfg = self.config
         p0 = self._pts.reshape(-1, 1, 2)
         lk = dict(winSize=(cfg.window_px, cfg.window_px), maxLevel=cfg.levels, criteria=self._criteria)
@@ -106,7 +116,7 @@ class KltTracker:
             if inl is not None and len(inl) == ok.sum():
                 idx = np.nonzero(ok)[0]
                 ok[idx[inl.ravel() == 0]] = False
-        return self._ids[ok], p1[ok]
+        return self._ids[ok], p1[ok], self._out[ok]
 
     def _seed(self, ids: np.ndarray, pts: np.ndarray, kp: np.ndarray, hw: tuple[int, int]):
         cfg = self.config

@@ -46,7 +46,7 @@ def test_tracks_follow_a_subpixel_shift_and_keep_their_ids():
 
 def test_the_mask_ends_tracks_and_spacing_and_cap_hold():
     img0 = _texture(1)
-    t = KltTracker(KltConfig(max_tracks=20, min_distance_px=40, mask_ends_tracks=True), _undistort, F)
+    t = KltTracker(KltConfig(max_tracks=20, min_distance_px=40, mask_end_frames=1), _undistort, F)
     ids, p = t.step(img0, _grid(20))
     assert len(ids) == 20                                            # the cap
     d = np.linalg.norm(p[:, None] - p[None], axis=2) + np.eye(len(p)) * 1e9
@@ -56,10 +56,27 @@ def test_the_mask_ends_tracks_and_spacing_and_cap_hold():
     ids2, p2 = t.step(_shift(img0, 1.0, 0.0), np.zeros((0, 2), np.float32), mask)
     left = p[:, 0] + 1.0 < 159
     assert set(ids2.tolist()) == set(ids[left].tolist()) and np.all(p2[:, 0] < 160)
-    t2 = KltTracker(KltConfig(max_tracks=20, min_distance_px=40, mask_ends_tracks=False), _undistort, F)
+    t2 = KltTracker(KltConfig(max_tracks=20, min_distance_px=40, mask_end_frames=0), _undistort, F)
     ids3, _ = t2.step(img0, _grid(20))
     ids4, _ = t2.step(_shift(img0, 1.0, 0.0), np.zeros((0, 2), np.float32), mask)
     assert len(ids4) >= 0.9 * len(ids3)                              # the mask only seeds: tracks live on
+
+
+def test_a_track_ends_after_mask_end_frames_outside_the_mask_in_a_row():
+    img0 = _texture(1)
+    left = np.zeros(img0.shape, bool)
+    left[:, :160] = True
+    none = np.zeros((0, 2), np.float32)
+    t = KltTracker(KltConfig(max_tracks=20, min_distance_px=40, mask_end_frames=3), _undistort, F)
+    ids0, p0 = t.step(img0, _grid(20))
+    full = np.ones(img0.shape, bool)
+    # outside twice, back inside (the count resets), outside twice again: every track lives on
+    for k, m in enumerate([left, left, full, left, left]):
+        ids, _ = t.step(_shift(img0, 0.2 * (k + 1), 0.0), none, m)
+        assert len(ids) >= 0.9 * len(ids0)
+    ids, p = t.step(_shift(img0, 1.2, 0.0), none, left)              # the third frame in a row outside: they end
+    assert set(ids.tolist()) == set(ids0[p0[:, 0] + 1.2 < 160].tolist()) and np.all(p[:, 0] < 160)
+    assert 0 < len(ids) < 0.8 * len(ids0)
 
 
 def test_a_track_that_does_not_come_back_ends():
