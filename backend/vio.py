@@ -257,19 +257,23 @@ class VioSmoother:
         self._imu_a = np.concatenate([self._imu_a, s.accel_m_s2])
 
     def initialize(self, t_ns: int, T_world_body: np.ndarray, v_world: np.ndarray, gyro_bias: np.ndarray,
-                   accel_bias: np.ndarray) -> None:
-        """First state (e.g. the first ground-truth state) at the first camera frame ``t_ns``."""
+                   accel_bias: np.ndarray, *, rot_sigma_rad: float | None = None, vel_sigma_m_s: float | None = None,
+                   gyro_bias_sigma: float | None = None) -> None:
+        """First state (e.g. the first ground-truth state) at the first camera frame ``t_ns``. The three sigmas
+        override the config's ``init_*`` priors (a start from a moving alignment is less certain)."""
         if self._t:
             raise BackendError("VioSmoother is already initialised")
         cfg = self.config
         x = navstate(check_pose(T_world_body, "initial T_world_body"), v_world)
         b = bias(gyro_bias, accel_bias)
         graph = gtsam.NonlinearFactorGraph()
-        sig = np.array([cfg.init_rot_sigma_rad] * 3 + [cfg.init_pos_sigma_m] * 3)
+        rot_sig = cfg.init_rot_sigma_rad if rot_sigma_rad is None else rot_sigma_rad
+        sig = np.array([rot_sig] * 3 + [cfg.init_pos_sigma_m] * 3)
         graph.add(gtsam.PriorFactorPose3(X(0), x.pose(), gtsam.noiseModel.Diagonal.Sigmas(sig)))
-        graph.add(gtsam.PriorFactorVector(V(0), x.velocity(),
-                                          gtsam.noiseModel.Isotropic.Sigma(3, cfg.init_vel_sigma_m_s)))
-        bsig = np.array([cfg.init_accel_bias_sigma] * 3 + [cfg.init_gyro_bias_sigma] * 3)
+        graph.add(gtsam.PriorFactorVector(V(0), x.velocity(), gtsam.noiseModel.Isotropic.Sigma(
+            3, cfg.init_vel_sigma_m_s if vel_sigma_m_s is None else vel_sigma_m_s)))
+        bsig = np.array([cfg.init_accel_bias_sigma] * 3 +
+                        [cfg.init_gyro_bias_sigma if gyro_bias_sigma is None else gyro_bias_sigma] * 3)
         graph.add(gtsam.PriorFactorConstantBias(B(0), b, gtsam.noiseModel.Diagonal.Sigmas(bsig)))
         graph.add(gtsam.BetweenFactorPose3(X(0), C(0), self._T_bc, self._link_noise))
         values = gtsam.Values()

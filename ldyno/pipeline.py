@@ -19,6 +19,7 @@ from typing import Any, Optional
 import numpy as np
 
 from backend.imu import NavStateArrays
+from backend.vi_init import MotionInitConfig
 from backend.vio import VioConfig
 from frontend.detectors import DetectorConfig
 from frontend.geometry import GeometryConfig
@@ -31,7 +32,7 @@ log = logging.getLogger(__name__)
 
 MASKS = ("learned", "none", "random", "oracle")
 BACKENDS = ("vio", "vo", "imu")
-INITS = ("auto", "still", "groundtruth")
+INITS = ("auto", "still", "motion", "groundtruth")
 NO_VISUAL_REASONS = ("low_parallax", "too_few_inliers", "gated", "no_result")
 SHIPPED_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "ldyno_synth.pt"
 DEFAULT_RANDOM_GRID = (15, 24)  # block grid of the random mask when no checkpoint fixes one (= ModelConfig's)
@@ -51,8 +52,11 @@ class RunConfig:
     backend: str = "vio"                   # vio (visual-inertial) | vo (two-view chain) | imu (IMU only)
     scale: str = "groundtruth"             # vo only: translation scale from ground truth, or "none" (Sim(3) eval)
     init: str = "auto"                     # first state: auto (the robot's own sensors: a still start found in the
-                                           #   IMU) | still (assume the first still_s seconds are still) |
-                                           #   groundtruth (evaluation aid: the true first state; recorded as such)
+                                           #   IMU, else the visual-inertial alignment "motion") | still (assume
+                                           #   the first still_s seconds are still) | motion (align KLT tracks of
+                                           #   the first seconds with the IMU, backend/vi_init.py) | groundtruth
+                                           #   (evaluation aid: the true first state; recorded as such)
+    motion_init: MotionInitConfig = field(default_factory=MotionInitConfig)  # the moving-start alignment
     cam_imu_offset_ns: Optional[int] = None  # camera–IMU time offset: a frame stamped t_cam was taken at IMU time
                                            #   t_cam + offset; None = the data's own (Kalibr's timeshift_cam_imu
                                            #   for a bag, else 0)
@@ -481,7 +485,12 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                     if tracker is not None:
                         tracker.first(feat)
                     start, init_used = start_state(seq, cfg, samples, t)
-                    vio.initialize(start.t_ns, start.T_world_body, start.v_world, start.gyro_bias, start.accel_bias)
+                    mi = cfg.motion_init          # a moving alignment is less certain than a still start
+                    prior = {} if init_used != "motion" else dict(
+                        rot_sigma_rad=mi.rot_sigma_rad, vel_sigma_m_s=mi.vel_sigma_m_s,
+                        gyro_bias_sigma=mi.gyro_bias_sigma)
+                    vio.initialize(start.t_ns, start.T_world_body, start.v_world, start.gyro_bias, start.accel_bias,
+                                   **prior)
                     kf = (t, feat, j, klt_obs)
                 else:
                     tf = time.perf_counter()
@@ -623,9 +632,8 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
 
     ``auto``: the robot's own sensors: a still start from ``t0_ns`` found in the IMU
     (:func:`backend.imu_only.still_duration_s`); gravity and the gyroscope bias come from the whole still span
-    (up to ``START_SEARCH_S``; at least ``MIN_STILL_S``). Without one (a moving start) it is an InputError that
-    names ``--first-frame``, ``--init groundtruth`` and ``--init still`` (there is no visual-inertial initialisation
-    from motion); a sequence with under 0.2 s of IMU is taken as still. ``still``: the first ``vio.still_s`` seconds are taken
+    (up to ``START_SEARCH_S``; at least ``MIN_STILL_S``). Without one (a moving start) the visual-inertial
+    alignment of :func:`motion_start_state` (``motion``); a sequence with under 0.2 s of IMU is taken as still. ``still``: the first ``vio.still_s`` seconds are taken
     as still, whatever the IMU says. ``groundtruth``: the true state (an evaluation aid; needs ground truth)."""
     from backend.imu_only import still_duration_s, still_start
     if cfg.init == "groundtruth":
@@ -636,6 +644,8 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
         return groundtruth_states(seq.groundtruth, np.array([t0_ns], np.int64), seq.path).state(0), "groundtruth"
     if cfg.init == "still":
         return still_start(samples, int(t0_ns), cfg.vio.still_s, estimate_gyro_bias=True), "still"
+    if cfg.init == "motion":
+        return motion_start_state(seq, cfg, samples, int(t0_ns)), "motion"
     still_s = still_duration_s(samples, int(t0_ns), window_s=cfg.vio.still_s, max_s=START_SEARCH_S)
     if still_s < MIN_STILL_S:      # a short still start (a short sequence, a quick take-off): shorter windows
         still_s = still_duration_s(samples, int(t0_ns), window_s=MIN_STILL_S, max_s=START_SEARCH_S)
@@ -643,11 +653,53 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
     if span_s < 0.2:               # too little IMU to tell (a tiny sequence): take what there is as still
         return still_start(samples, int(t0_ns), max(span_s, 0.0), estimate_gyro_bias=True), "still"
     if still_s < min(MIN_STILL_S, span_s) - 1e-9:
-        raise InputError(f"no still start in the IMU from the first frame used ({t0_ns}): the body moves within "
-                         f"{MIN_STILL_S:g} s, and a visual-inertial initialisation from a moving start is not "
-                         f"implemented; start at a still frame (--first-frame), or pass --init groundtruth (an "
-                         f"evaluation aid) or --init still (take the start as still anyway)", seq.path)
+        return motion_start_state(seq, cfg, samples, int(t0_ns)), "motion"
     return still_start(samples, int(t0_ns), still_s, estimate_gyro_bias=True), "still"
+
+
+def motion_start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
+    """The first state from a moving start: KLT tracks (Shi–Tomasi corners, the whole image) over the first
+    ``motion_init.window_s`` seconds from ``t0_ns``, aligned with the IMU (:func:`backend.vi_init.motion_start`).
+    An InputError that names the other starts when the alignment cannot be trusted."""
+    import cv2
+
+    from backend.vi_init import MotionInitError, motion_start
+    from frontend.tracking import KltTracker
+    from ldyno.proxies import imu_noise_of
+    mcfg = cfg.motion_init
+    hint = ("start at a still frame (--first-frame), or pass --init groundtruth (an evaluation aid) or --init still "
+            "(take the start as still anyway)")
+    if seq.images is None:
+        raise InputError(f"no still start in the IMU from {t0_ns} and no images for a visual-inertial start; {hint}",
+                         seq.path)
+    images, cam = seq.images, seq.camera
+    t_all = frame_times_imu(images.t_ns, cfg, seq)
+    idx = np.nonzero((t_all >= t0_ns) & (t_all <= t0_ns + int(mcfg.window_s * 1e9)))[0]
+    idx = idx[t_all[idx] <= samples.t_ns[-1]]
+    tracker = KltTracker(KltConfig(max_tracks=200, min_distance_px=15.0), cam.undistort_points, float(cam.K[0, 0]))
+    t_used, tracks = [], []
+    for k in idx:
+        try:
+            img = images.load(int(k))
+        except InputError:
+            if cfg.strict:
+                raise
+            continue                    # an undecodable frame: the alignment goes on without it
+        corners = cv2.goodFeaturesToTrack(img, 300, 0.01, 15.0)
+        ids, pts = tracker.step(img, np.zeros((0, 2), np.float32) if corners is None else corners.reshape(-1, 2))
+        t_used.append(int(t_all[k]))
+        tracks.append((ids, cam.undistort_points(pts) if len(pts) else pts))
+    try:
+        res = motion_start(samples, np.asarray(t_used, np.int64), tracks, cam.T_body_cam, float(cam.K[0, 0]), mcfg,
+                           gravity_m_s2=imu_noise_of(seq).gravity_m_s2, T_body_imu=seq.imu.T_body_imu,
+                           max_gap_ns=cfg.vio.max_imu_gap_ns)
+    except MotionInitError as exc:
+        raise InputError(f"no still start in the IMU from {t0_ns}, and the visual-inertial start failed: {exc}; "
+                         f"{hint}", seq.path) from None
+    log.info("moving start: visual-inertial alignment over %d frames, %d tracks, |g| %.2f m/s² before it was "
+             "fixed, rays within %.3f deg (median)", res.frames, res.features, res.gravity_free_m_s2,
+             res.residual_deg)
+    return res.start
 
 
 def _run_imu_only(seq: Sequence, cfg: RunConfig, t_start: float) -> RunResult:

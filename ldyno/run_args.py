@@ -35,9 +35,10 @@ def add_run_arguments(p: argparse.ArgumentParser, *, single: bool = True) -> Non
     p.add_argument("--max-keypoints", type=int, default=None, help="keypoints over the full image (default 1000)")
     p.add_argument("--scale", choices=["groundtruth", "none"], default=None,
                    help="vo backend: translation scale from ground truth (default) or none (Sim(3) alignment)")
-    p.add_argument("--init", choices=["auto", "still", "groundtruth"], default=None,
-                   help="first state: auto (default: a still start found in the IMU), still (the first second is "
-                        "still) or groundtruth (evaluation aid: the true first state)")
+    p.add_argument("--init", choices=["auto", "still", "motion", "groundtruth"], default=None,
+                   help="first state: auto (default: a still start found in the IMU, else motion), still (the first "
+                        "second is still), motion (KLT tracks of the first 2 s aligned with the IMU) or groundtruth "
+                        "(evaluation aid: the true first state)")
     p.add_argument("--cam-imu-offset-ns", type=int, default=None,
                    help="camera-IMU time offset: a frame stamped t was taken at IMU time t + offset (default 0)")
     p.add_argument("--checkpoint", default=None, help="learned-mask checkpoint (default: the shipped one)")

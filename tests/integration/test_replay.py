@@ -112,17 +112,36 @@ def test_init_groundtruth_without_groundtruth_is_an_error(euroc_micro: Path, tmp
     assert r.stderr.strip().splitlines()[-1].startswith("error: ") and "--init groundtruth needs" in r.stderr
 
 
-def test_a_moving_start_is_a_clear_error_that_names_the_ways_out(replay: Path, tmp_path: Path):
-    """init auto from a frame in flight (8 s: after the take-off): no still start, no visual-inertial initialisation
-    from motion, so an error (exit 2) naming --first-frame and --init groundtruth; nothing is written."""
-    r = subprocess.run([sys.executable, "-m", "ldyno.cli", "run", "--quiet", "--dataset", "euroc", "--path",
-                        str(replay), "--first-frame", "160", "--max-frames", "20", "--out", str(tmp_path / "o")],
-                       capture_output=True, text=True)
+def test_a_moving_start_is_aligned_visually_and_a_hopeless_one_is_a_clear_error(replay: Path, tmp_path: Path):
+    """init auto from a frame in flight (8 s: after the take-off): no still start in the IMU, so the KLT tracks of
+    the first 2 s are aligned with the IMU (init "motion"): gravity within 3 deg and the velocity within 0.3 m/s
+    of the truth, and the run tracks as well as one started from the true state. An alignment that cannot be
+    trusted (here: more tracks demanded than the image has) is an error (exit 2) that names --first-frame and
+    --init groundtruth, and nothing is written."""
+    from ldyno.pipeline import RunConfig, frame_times_imu, motion_start_state
+    from ldyno.proxies import groundtruth_states, imu_samples_of
+    seq = open_sequence("euroc", replay)
+    cfg = RunConfig(dataset="euroc", path=str(replay))
+    t0 = int(frame_times_imu(seq.images.t_ns, cfg, seq)[160])
+    est = motion_start_state(seq, cfg, imu_samples_of(seq), t0)
+    gt = groundtruth_states(seq.groundtruth, np.array([t0]), seq.path).state(0)
+    R_gt, R_est = gt.T_world_body[:3, :3], est.T_world_body[:3, :3]
+    tilt_deg = np.degrees(np.arccos(np.clip((R_gt.T @ [0, 0, 1]) @ (R_est.T @ [0, 0, 1]), -1, 1)))
+    v_err = np.linalg.norm(R_gt.T @ gt.v_world - R_est.T @ est.v_world)
+    print(f"moving start at 8 s: tilt {tilt_deg:.2f} deg, velocity error {v_err:.3f} m/s "
+          f"(speed {np.linalg.norm(gt.v_world):.2f})")
+    assert tilt_deg < 3.0 and v_err < 0.3
+    args = ["--dataset", "euroc", "--path", str(replay), "--first-frame", "160", "--max-frames", "80"]
+    moving = _run(*args, "--out", str(tmp_path / "m"))
+    truth = _run(*args, "--init", "groundtruth", "--out", str(tmp_path / "gt"))
+    print("4 s from a moving start: ATE", moving["ate_rmse_m"], "from the true state", truth["ate_rmse_m"])
+    assert moving["init"] == "motion" and moving["frames"] == 80 and moving["smoother_resets"] == 0
+    assert moving["ate_rmse_m"] < max(0.10, 2.0 * truth["ate_rmse_m"])
+    (tmp_path / "strict.yaml").write_text("motion_init:\n  min_features: 100000\n")
+    r = subprocess.run([sys.executable, "-m", "ldyno.cli", "run", "--quiet", *args, "--config",
+                        str(tmp_path / "strict.yaml"), "--out", str(tmp_path / "o")], capture_output=True, text=True)
     assert r.returncode == 2, r.stderr[-500:]
     last = r.stderr.strip().splitlines()[-1]
-    assert last.startswith("error: ") and "no still start" in last
+    assert last.startswith("error: ") and "no still start" in last and "visual-inertial start failed" in last
     assert "--first-frame" in last and "--init groundtruth" in last
     assert not (tmp_path / "o").exists()
-    ok = _run("--dataset", "euroc", "--path", str(replay), "--first-frame", "160", "--max-frames", "20",
-              "--init", "groundtruth", "--out", str(tmp_path / "gt"))
-    assert ok["init"] == "groundtruth" and ok["frames"] == 20
