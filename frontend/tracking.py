@@ -44,6 +44,9 @@ class KltConfig:
                                      #   replays 200/201/202, ATE m: 0 → 0.095/0.093/0.084, 5 → 0.090/0.126/0.100,
                                      #   1 → 0.144 on 200 (the kept cells change from frame to frame)
 
+    seed_corners: bool = False       # new tracks start at Shi–Tomasi corners inside the keep mask (as VINS-Mono's)
+                                     #   instead of at the detector's keypoints
+
     def __post_init__(self) -> None:
         if self.max_tracks < 1 or self.window_px < 3 or self.levels < 0 or self.mask_end_frames < 0:
             raise FrontendError("KltConfig: max_tracks >= 1, window_px >= 3, levels >= 0 and mask_end_frames >= 0 "
@@ -87,10 +90,19 @@ class KltTracker:
                 out = np.where(in_mask(pts, np.asarray(mask, bool)), 0, out + 1).astype(np.int32)
                 keep &= out < n_end
             ids, pts, out = ids[keep], pts[keep], out[keep]
-        ids, pts = self._seed(ids, pts, np.asarray(keypoints_px, np.float32).reshape(-1, 2), (h, w))
+        seeds = np.asarray(keypoints_px, np.float32).reshape(-1, 2)
+        if self.config.seed_corners and len(ids) < self.config.max_tracks:
+            seeds = self._corners(img, mask)
+        ids, pts = self._seed(ids, pts, seeds, (h, w))
         out = np.concatenate([out, np.zeros(len(ids) - len(out), np.int32)])    # new tracks start inside the mask
         self._prev, self._ids, self._pts, self._out = img, ids, pts, out
         return ids.copy(), pts.astype(np.float64)
+
+    def _corners(self, img: np.ndarray, mask: Optional[np.ndarray]) -> np.ndarray:
+        """Shi–Tomasi corners (K,2) of ``img`` inside ``mask``, strongest first."""
+        m = None if mask is None else np.asarray(mask, bool).astype(np.uint8)
+        c = cv2.goodFeaturesToTrack(img, 2 * self.config.max_tracks, 0.01, self.config.min_distance_px, mask=m)
+        return np.zeros((0, 2), np.float32) if c is None else c.reshape(-1, 2)
 
     def _inside(self, pts: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
         """bool (K,): the point is at least ``border_px`` inside the image."""

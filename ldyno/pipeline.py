@@ -49,6 +49,9 @@ class RunConfig:
     detector: str = "orb"                  # orb | sift | fast | kaze | akaze | brisk | superpoint | xfeat
     mask: str = "learned"                  # learned | none | random | oracle
     keep_ratio: float = 0.51               # fraction of the image area the mask keeps (learned, random)
+    track_keep_ratio: Optional[float] = None  # vio: fraction of the area where KLT landmark tracks may start
+                                           #   (learned: the top-scored cells, random: the same held draw at this
+                                           #   area; oracle/none: their mask); None = keep_ratio
     backend: str = "vio"                   # vio (visual-inertial) | vo (two-view chain) | imu (IMU only)
     scale: str = "groundtruth"             # vo only: translation scale from ground truth, or "none" (Sim(3) eval)
     init: str = "auto"                     # first state: auto (the robot's own sensors: a still start found in the
@@ -107,6 +110,8 @@ class RunConfig:
             raise InputError(f"unknown init '{self.init}' (one of {', '.join(INITS)})")
         if not 0.0 < self.keep_ratio <= 1.0:
             raise InputError(f"keep_ratio must be in (0, 1], got {self.keep_ratio}")
+        if self.track_keep_ratio is not None and not 0.0 < self.track_keep_ratio <= 1.0:
+            raise InputError(f"track_keep_ratio must be in (0, 1] or null, got {self.track_keep_ratio}")
         if self.max_frames is not None and self.max_frames < 2:
             raise InputError(f"max_frames must be at least 2, got {self.max_frames}")
         return self
@@ -214,12 +219,16 @@ class _MaskMaker:
         # smoothed over time and changes slowly; a held draw is at least as steady, so what random loses against
         # it is down to WHERE its cells lie (it keeps 0.45-0.52 of the inliers; README "Fair random control").
         self.random = None      # (mask, cells) of the held random draw, read-only
+        self.random_tracks = None   # the held draw at track_keep_ratio (random, when set)
         if cfg.mask == "random":
             from frontend import masking
             cells = masking.random_cells(self.grid, cfg.keep_ratio, image_hw, seed=cfg.seed)
             mask = masking.check_mask(masking.cells_to_mask(cells, image_hw))
             cells.flags.writeable = mask.flags.writeable = False
             self.random = (mask, cells)
+            if cfg.track_keep_ratio is not None:     # the same draw (nested cells) at the tracks' area
+                self.random_tracks = masking.check_mask(masking.cells_to_mask(
+                    masking.random_cells(self.grid, cfg.track_keep_ratio, image_hw, seed=cfg.seed), image_hw))
 
     def __call__(self, k: int, prev_img: Optional[np.ndarray], img: np.ndarray,
                  dynamic_mask: Optional[np.ndarray] = None):
@@ -240,6 +249,17 @@ class _MaskMaker:
         cells = masking.select_cells(scores, cfg.keep_ratio, self.hw)
         return masking.cells_to_mask(cells, self.hw), scores, cells, ms
 
+    def track_mask(self, mask: Optional[np.ndarray], scores: Optional[np.ndarray]) -> Optional[np.ndarray]:
+        """Where this frame's new KLT tracks may start: ``mask`` unless ``track_keep_ratio`` is set (then the
+        learned scores' top cells, or the held random draw, at that area)."""
+        from frontend import masking
+        r = self.cfg.track_keep_ratio
+        if r is None or mask is None:
+            return mask
+        if scores is not None:
+            return masking.cells_to_mask(masking.select_cells(scores, r, self.hw), self.hw)
+        return self.random_tracks if self.random_tracks is not None else mask
+
     def ahead(self, frames, idx: np.ndarray, detect, track=None):
         """(mask, scores, cells, attention ms, features, detect ms) of frames ``idx`` in order, each computed
         in one background thread while the caller still works on the previous frame: attention and
@@ -256,7 +276,8 @@ class _MaskMaker:
             t0 = time.perf_counter()
             feat = detect(img, mask)
             det_ms = (time.perf_counter() - t0) * 1e3
-            return mask, scores, cells, a_ms, feat, det_ms, (None if track is None else track(img, feat, mask))
+            return mask, scores, cells, a_ms, feat, det_ms, (None if track is None else
+                                                             track(img, feat, self.track_mask(mask, scores)))
 
         oracle = self.cfg.mask == "oracle"
 

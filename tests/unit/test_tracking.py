@@ -93,3 +93,16 @@ def test_bad_image_and_config_are_errors():
         t.step(np.zeros((10, 10), np.float32), np.zeros((0, 2)))
     with pytest.raises(FrontendError):
         KltConfig(max_tracks=0)
+
+
+def test_seed_corners_starts_tracks_at_corners_inside_the_mask_only():
+    img0 = _texture(4)
+    mask = np.zeros(img0.shape, bool)
+    mask[:, 160:] = True                                             # the right half only
+    t = KltTracker(KltConfig(max_tracks=40, min_distance_px=15, seed_corners=True), _undistort, F)
+    ids, p = t.step(img0, np.zeros((0, 2), np.float32), mask)        # no detector keypoints: corners seed them
+    assert len(ids) == 40 and np.all(p[:, 0] >= 160)
+    d = np.linalg.norm(p[:, None] - p[None], axis=2) + np.eye(len(p)) * 1e9
+    assert d.min() >= 15 - 1e-6
+    t2 = KltTracker(KltConfig(max_tracks=40, min_distance_px=15), _undistort, F)
+    assert len(t2.step(img0, np.zeros((0, 2), np.float32), mask)[0]) == 0   # default: the detector's keypoints only
