@@ -46,6 +46,8 @@ class MotionInitConfig:
     frame_step: int = 2                # every this many frames enter the alignment (and the rotation pairs)
     min_obs: int = 4                   # a track enters with at least this many observations
     min_features: int = 15             # fewer tracks than this: no initialisation
+    min_parallax_deg: float = 1.0      # median angle between a track's first and last ray (rotation removed) below
+                                       #   this: the camera barely moves, no initialisation
     ransac_px: float = 1.0             # essential-matrix RANSAC threshold of the rotation pairs, pixels
     max_residual_deg: float = 0.5      # a feature whose median ray misses its point by more than this is dropped
     max_gravity_error: float = 0.1     # the unconstrained |g0| must be within this fraction of gravity
@@ -149,8 +151,10 @@ def _pair_rotations(tracks: list[tuple[np.ndarray, np.ndarray]], focal_px: float
     return out
 
 
-def _gyro_bias(imu: _Imu, pairs, R_bc: np.ndarray, iterations: int = 4) -> np.ndarray:
-    """Gauss–Newton on the gyroscope bias: the gyro's R_b_i_b_j against the cameras' (numerical Jacobian)."""
+def _gyro_bias(imu: _Imu, pairs, R_bc: np.ndarray, iterations: int = 3, max_bias: float = 0.3) -> np.ndarray:
+    """A first guess of the gyroscope bias: each pair's Gauss–Newton step that makes the gyro's R_b_i_b_j match
+    the cameras' (numerical Jacobian), the median over the pairs (a pair whose essential matrix is degenerate,
+    e.g. with no translation, gives a wild rotation), repeated; zero if that is above ``max_bias`` rad/s."""
     bg = np.zeros(3)
     if len(pairs) < 3:
         return bg
@@ -158,16 +162,14 @@ def _gyro_bias(imu: _Imu, pairs, R_bc: np.ndarray, iterations: int = 4) -> np.nd
 
     def residual(b):
         Rs = imu.rotations(b)
-        return np.concatenate([_log_angle(Rv.T @ (Rs[i].T @ Rs[j])) for i, j, Rv in vis])
+        return np.stack([_log_angle(Rv.T @ (Rs[i].T @ Rs[j])) for i, j, Rv in vis])        # (P,3)
 
     for _ in range(iterations):
         r = residual(bg)
-        J = np.stack([(residual(bg + e) - r) / 1e-4 for e in np.eye(3) * 1e-4], axis=1)
-        step = np.linalg.lstsq(J, -r, rcond=None)[0]
-        bg = bg + step
-        if np.linalg.norm(step) < 1e-7:
-            break
-    return bg
+        J = np.stack([(residual(bg + e) - r) / 1e-4 for e in np.eye(3) * 1e-4], axis=2)   # (P,3,3)
+        steps = np.stack([np.linalg.lstsq(Jp, -rp, rcond=None)[0] for Jp, rp in zip(J, r)])
+        bg = bg + np.median(steps, axis=0)
+    return bg if np.linalg.norm(bg) <= max_bias else np.zeros(3)
 
 
 def _tangent_basis(g: np.ndarray) -> np.ndarray:
@@ -178,11 +180,11 @@ def _tangent_basis(g: np.ndarray) -> np.ndarray:
     return np.stack([b1, np.cross(a, b1)], axis=1)         # (3,2)
 
 
-def _schur(f: np.ndarray, n_feat: int, A_p: np.ndarray, A_s: np.ndarray, rhs: np.ndarray
-           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _schur(f: np.ndarray, n_feat: int, A_p: np.ndarray, A_s: np.ndarray, rhs: np.ndarray,
+           prior: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """min Σ_k |A_p[k]·P_f(k) + A_s[k]·x − rhs[k]|² over the points P (n_feat,3) and x (ns,): the points are
     eliminated, 3×3 per feature (Schur complement). ``A_p`` (K,3,3), ``A_s`` (K,3,ns), ``rhs`` (K,3).
-    Returns (P, x, the reduced normal matrix of x (ns,ns))."""
+    ``prior`` (Λ (ns,ns), b (ns,)) adds ½xᵀΛx − bᵀx. Returns (P, x, the reduced normal matrix of x (ns,ns))."""
     ns = A_s.shape[2]
     H_ff = np.zeros((n_feat, 3, 3))
     H_fs = np.zeros((n_feat, 3, ns))
@@ -192,6 +194,9 @@ def _schur(f: np.ndarray, n_feat: int, A_p: np.ndarray, A_s: np.ndarray, rhs: np
     np.add.at(b_f, f, np.einsum("kji,kj->ki", A_p, rhs))
     H_ss = np.einsum("kji,kjl->il", A_s, A_s)
     b_s = np.einsum("kji,kj->i", A_s, rhs)
+    if prior is not None:
+        H_ss = H_ss + prior[0]
+        b_s = b_s + prior[1]
     H_ff_inv = np.linalg.inv(H_ff + np.eye(3)[None] * 1e-12 * np.trace(H_ff, axis1=1, axis2=2)[:, None, None])
     H_sf_inv = np.einsum("fji,fjk->fik", H_fs, H_ff_inv)                              # H_sf H_ff⁻¹
     S = H_ss - np.einsum("fij,fjk->ik", H_sf_inv, H_fs)
@@ -281,16 +286,14 @@ class _Solution:
     cov: np.ndarray | None = None   # covariance of (v0, g0 or its 2-DoF direction, bg) at the end
 
 
-def _refine(rays: _Rays, make_geo, sol: _Solution, gravity: float | None = None, iterations: int = 10
-            ) -> _Solution:
+def _refine(rays: _Rays, make_geo, sol: _Solution, gravity: float | None = None, iterations: int = 10,
+            bias_sigma: float = 0.1) -> _Solution:
     """Gauss–Newton on the geometric error: each ray's miss ``(I − ddᵀ)·q`` (``q`` the unit vector from the
     camera centre to the point, ≈ the angle), over (v0, g0, gyroscope bias, P); with ``gravity``, |g0| is held at
     it and its direction corrected. The bias's columns are numerical (the IMU integrated again). Steps that do
-    not lower the error are halved (up to 4 times). ``make_geo(rays, bg)`` → :class:`_Geometry`."""
-    def cost(geo, v0, g0, P):
-        ang, _ = geo.errors(v0, g0, P)
-        return float(np.sum(np.sin(ang) ** 2))
-
+    not lower the error are halved (up to 4 times). A prior N(0, ``bias_sigma``²) per axis keeps the bias where
+    the rays do not tell (a MEMS gyroscope's bias is well under 0.1 rad/s); it is weighted as the residuals'
+    variance at the first guess. ``make_geo(rays, bg)`` → :class:`_Geometry`."""
     def misses(geo, v0, g0, P):
         q = P[geo.f] - geo.centres(v0, g0)
         rho = np.linalg.norm(q, axis=1)
@@ -299,7 +302,14 @@ def _refine(rays: _Rays, make_geo, sol: _Solution, gravity: float | None = None,
 
     v0, g0, bg, P = sol.v0, sol.g0, sol.bg, sol.P
     geo = make_geo(rays, bg)
-    best = cost(geo, v0, g0, P)
+    sigma2 = (np.deg2rad(0.05)) ** 2                      # ray noise the prior is scaled to (≈ 0.4 px)
+    w_bias = sigma2 / bias_sigma ** 2
+
+    def cost(geo, v0, g0, P, b):
+        ang, _ = geo.errors(v0, g0, P)
+        return float(np.sum(np.sin(ang) ** 2) + w_bias * b @ b)
+
+    best = cost(geo, v0, g0, P, bg)
     S = None
     for _ in range(iterations):
         g_dir = _unit(g0)
@@ -310,8 +320,10 @@ def _refine(rays: _Rays, make_geo, sol: _Solution, gravity: float | None = None,
         for e in np.eye(3) * 1e-5:
             cols.append((misses(make_geo(rays, bg + e), v0, g0, P)[0] - res) / 1e-5)
         A_s = np.concatenate([-A @ geo.centre_jacobian(gravity, g_dir), np.stack(cols, axis=2)], axis=2)
-        dP, dx, S = _schur(geo.f, geo.n_feat, A, A_s, -res)
         ng_ = 3 if gravity is None else 2
+        lam = np.zeros((A_s.shape[2], A_s.shape[2]))        # the bias prior, N(0, bias_sigma²), in sin² units
+        lam[3 + ng_:, 3 + ng_:] = np.eye(3) * w_bias
+        dP, dx, S = _schur(geo.f, geo.n_feat, A, A_s, -res, (lam, -lam @ np.r_[np.zeros(3 + ng_), bg]))
         step = 1.0
         for _ in range(5):
             nv = v0 + step * dx[:3]
@@ -320,7 +332,7 @@ def _refine(rays: _Rays, make_geo, sol: _Solution, gravity: float | None = None,
             nb = bg + step * dx[3 + ng_:]
             nP = P + step * dP
             ngeo = make_geo(rays, nb)
-            new = cost(ngeo, nv, ng, nP)
+            new = cost(ngeo, nv, ng, nP, nb)
             if new < best:
                 break
             step *= 0.5
@@ -374,7 +386,20 @@ def motion_start(samples: ImuSamples, t_frames_ns: np.ndarray, tracks: list[tupl
     def make_geo(r: _Rays, b: np.ndarray) -> _Geometry:
         return _Geometry(imu, times, T_bc, r, b)
 
-    v0, g0, P = _linear_solve(make_geo(rays, bg))
+    geo = make_geo(rays, bg)
+    first = np.full(rays.n_feat, -1)
+    last = np.zeros(rays.n_feat, np.int64)
+    for k, (i, f) in enumerate(zip(rays.i, rays.f)):      # rays are grouped by feature, in frame order
+        if first[f] < 0:
+            first[f] = k
+        last[f] = k
+    parallax_deg = float(np.degrees(np.median(np.arccos(np.clip(
+        np.einsum("ki,ki->k", geo.d[first], geo.d[last]), -1.0, 1.0)))))   # rotation removed by the gyroscope
+    if parallax_deg < cfg.min_parallax_deg:
+        raise MotionInitError(f"the camera barely moves in the first {cfg.window_s:g} s (median parallax "
+                              f"{parallax_deg:.2f} deg once the gyroscope's rotation is removed; at least "
+                              f"{cfg.min_parallax_deg:g} is needed)")
+    v0, g0, P = _linear_solve(geo)
     sol = _refine(rays, make_geo, _Solution(v0, g0, bg, P))
     limit = np.deg2rad(cfg.max_residual_deg)
     for it in range(8):

@@ -666,7 +666,7 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
     if cfg.init == "still":
         return still_start(samples, int(t0_ns), cfg.vio.still_s, estimate_gyro_bias=True), "still"
     if cfg.init == "motion":
-        return motion_start_state(seq, cfg, samples, int(t0_ns)), "motion"
+        return motion_start_state(seq, cfg, samples, int(t0_ns), asked=True), "motion"
     still_s = still_duration_s(samples, int(t0_ns), window_s=cfg.vio.still_s, max_s=START_SEARCH_S)
     if still_s < MIN_STILL_S:      # a short still start (a short sequence, a quick take-off): shorter windows
         still_s = still_duration_s(samples, int(t0_ns), window_s=MIN_STILL_S, max_s=START_SEARCH_S)
@@ -678,10 +678,11 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
     return still_start(samples, int(t0_ns), still_s, estimate_gyro_bias=True), "still"
 
 
-def motion_start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
+def motion_start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int, asked: bool = False):
     """The first state from a moving start: KLT tracks (Shi–Tomasi corners, the whole image) over the first
     ``motion_init.window_s`` seconds from ``t0_ns``, aligned with the IMU (:func:`backend.vi_init.motion_start`).
-    An InputError that names the other starts when the alignment cannot be trusted."""
+    An InputError that names the other starts when the alignment cannot be trusted (``asked``: it was
+    requested with ``--init motion``, not chosen by ``auto`` for want of a still start)."""
     import cv2
 
     from backend.vi_init import MotionInitError, motion_start
@@ -715,8 +716,8 @@ def motion_start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
                            gravity_m_s2=imu_noise_of(seq).gravity_m_s2, T_body_imu=seq.imu.T_body_imu,
                            max_gap_ns=cfg.vio.max_imu_gap_ns)
     except MotionInitError as exc:
-        raise InputError(f"no still start in the IMU from {t0_ns}, and the visual-inertial start failed: {exc}; "
-                         f"{hint}", seq.path) from None
+        why = "" if asked else f"no still start in the IMU from {t0_ns}, and "
+        raise InputError(f"{why}the visual-inertial start failed: {exc}; {hint}", seq.path) from None
     log.info("moving start: visual-inertial alignment over %d frames, %d tracks, |g| %.2f m/s² before it was "
              "fixed, rays within %.3f deg (median)", res.frames, res.features, res.gravity_free_m_s2,
              res.residual_deg)

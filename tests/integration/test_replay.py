@@ -145,3 +145,17 @@ def test_a_moving_start_is_aligned_visually_and_a_hopeless_one_is_a_clear_error(
     assert last.startswith("error: ") and "no still start" in last and "visual-inertial start failed" in last
     assert "--first-frame" in last and "--init groundtruth" in last
     assert not (tmp_path / "o").exists()
+
+
+def test_the_motion_start_runs_on_the_real_slice_and_refuses_a_still_camera(euroc_micro: Path, replay: Path,
+                                                                              tmp_path: Path):
+    """Real EuRoC images and IMU (the shared slice's hover): --init motion aligns and tracks (measured 4.3 mm ATE,
+    7.2 mm from the still start). The replay's first frames are still: --init motion refuses them, naming the
+    parallax it lacked."""
+    rec = _run("--dataset", "euroc", "--path", str(euroc_micro), "--init", "motion", "--out", str(tmp_path / "m"))
+    assert rec["init"] == "motion" and rec["frames"] == 95 and rec["smoother_resets"] == 0
+    assert rec["ate_rmse_m"] < 0.02
+    r = subprocess.run([sys.executable, "-m", "ldyno.cli", "run", "--quiet", "--dataset", "euroc", "--path",
+                        str(replay), "--init", "motion", "--max-frames", "20", "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "barely moves" in r.stderr.strip().splitlines()[-1]
