@@ -80,13 +80,13 @@ def still_start(samples: ImuSamples, t_ns: int, still_s: float = 1.0, gravity_m_
     if abs(n - gravity_m_s2) > 0.5 or np.linalg.norm(samples.gyro_rad_s[sel].mean(axis=0)) > 0.1:
         log.warning("still start: the first %.1f s do not look still (|f| = %.2f m/s²); roll/pitch may be off",
                     still_s, n)
-    R = _rotation_between(f / n, np.array([0.0, 0.0, 1.0]))  # R_world_body: body "up" → world z
+    R = rotation_between(f / n, np.array([0.0, 0.0, 1.0]))  # R_world_body: body "up" → world z
     z3 = np.zeros(3)
     bg = samples.gyro_rad_s[sel].mean(axis=0) if estimate_gyro_bias else z3.copy()
     return StartState(int(t_ns), pose_matrix(R, z3), z3.copy(), bg, z3.copy())
 
 
-def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Smallest rotation R with R a = b (unit vectors)."""
     v = np.cross(a, b)
     c = float(np.dot(a, b))

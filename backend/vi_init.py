@@ -31,7 +31,7 @@ import numpy as np
 
 from backend.errors import BackendError
 from backend.imu import DEFAULT_MAX_GAP_NS, ImuSamples, StartState, pose_matrix, window_segments
-from backend.imu_only import _rotation_between
+from backend.imu_only import rotation_between
 
 
 class MotionInitError(BackendError):
@@ -432,7 +432,7 @@ def motion_start(samples: ImuSamples, t_frames_ns: np.ndarray, tracks: list[tupl
                               f"and {cfg.max_tilt_sigma_deg:g}): too little acceleration or parallax")
     v0, g0, bg = sol.v0, sol.g0, sol.bg
     ang, _ = make_geo(rays, bg).errors(v0, g0, sol.P)
-    R_wb = _rotation_between(-g0 / np.linalg.norm(g0), np.array([0.0, 0.0, 1.0]))   # body "up" → world z
+    R_wb = rotation_between(-g0 / np.linalg.norm(g0), np.array([0.0, 0.0, 1.0]))   # body "up" → world z
     start = StartState(int(t_ns[0]), pose_matrix(R_wb, np.zeros(3)), R_wb @ v0, bg, np.zeros(3))
     return MotionInitResult(start, g_free, rays.n_feat, float(np.rad2deg(np.median(ang))), len(t_ns), sig_v,
                             sig_tilt)
