@@ -3,23 +3,27 @@
 A closed-form alignment in the spirit of Martinelli's (IJCV 2014) and VINS-Mono's, over the tracks of the first
 ``window_s`` seconds, in the first body frame B0:
 
-1. **Gyroscope bias.** The rotation of each pair of frames ``step`` apart, from its essential matrix (RANSAC),
-   against the gyroscope's integrated rotation; Gauss–Newton on the bias.
+1. **Gyroscope bias, first guess.** The rotation of each pair of frames 3 apart, from its essential matrix
+   (RANSAC), against the gyroscope's integrated rotation: the median of the pairs' Gauss–Newton steps.
 2. **Rotations and preintegration.** ``R_0i`` from the gyroscope (bias removed) and ``Δp_0i`` (the double integral
    of the rotated specific force, gravity excluded), so the body's position is
    ``p_i = v0·t_i + ½·g0·t_i² + Δp_0i``, with the start velocity ``v0`` and gravity ``g0`` unknown (both in B0).
-3. **Linear solve.** Observation of feature f in frame i: its bearing ``d_if = R_0i R_bc u_if`` (unit, B0) is
-   parallel to ``P_f − c_i``, with the camera centre ``c_i = p_i + R_0i t_bc``; so
-   ``d × (P_f − v0·t_i − ½·g0·t_i²) = d × (Δp_0i + R_0i t_bc)``, linear in ``(v0, g0, P_f)``. Least squares; rows
-   are then weighted by 1/range (the residual becomes an angle) and features whose rays miss by more than
-   ``max_residual_deg`` (moving objects that passed RANSAC) are dropped; ``|g0|`` is finally fixed to gravity
-   (a 2-DoF correction of its direction, as VINS-Mono's RefineGravity).
-4. **Start state** at frame 0: roll/pitch from ``g0``, yaw 0, position 0, velocity ``R_wb·v0``, the gyroscope bias,
+3. **Linear solve** (the first guess of the rest). Observation of feature f in frame i: its bearing
+   ``d_if = R_0i R_bc u_if`` (unit, B0) is parallel to ``P_f − c_i``, with the camera centre
+   ``c_i = p_i + R_0i t_bc``; so ``d × (P_f − v0·t_i − ½·g0·t_i²) = d × (Δp_0i + R_0i t_bc)``, linear in
+   ``(v0, g0, P_f)`` (the points eliminated by Schur complement).
+4. **Gauss–Newton on the ray angles** over ``(v0, g0, gyroscope bias, P_f)``, with a weak prior on the bias (the
+   algebraic error of 3 shrinks the scene towards the cameras under pixel noise). Features whose rays miss by
+   more than ``max_residual_deg`` (moving objects that passed RANSAC) are dropped and it is solved again; then
+   ``|g0|`` is fixed to gravity (a 2-DoF correction of its direction, as VINS-Mono's RefineGravity).
+5. **Start state** at frame 0: roll/pitch from ``g0``, yaw 0, position 0, velocity ``R_wb·v0``, the gyroscope bias,
    a zero accelerometer bias.
 
-It fails (:class:`MotionInitError`, with the reason) when the motion cannot tell these apart: too few tracks,
-or an unconstrained ``|g0|`` more than ``max_gravity_error`` off (little acceleration, no parallax). The
-accelerometer bias and the IMU's lever arm are neglected (the smoother estimates the bias afterwards).
+It fails (:class:`MotionInitError`, with the reason) when the motion cannot tell these apart: too few tracks, a
+camera that barely moves (median parallax under ``min_parallax_deg`` once the gyroscope's rotation is removed), an
+unconstrained ``|g0|`` more than ``max_gravity_error`` off, or a fit whose covariance leaves the velocity or the
+tilt uncertain. The accelerometer bias and the IMU's lever arm are neglected (the smoother estimates the bias
+afterwards).
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import cv2
+import gtsam
 import numpy as np
 
 from backend.errors import BackendError
@@ -77,14 +82,6 @@ class MotionInitResult:
     frames: int                   # frames in the alignment
     velocity_sigma_m_s: float     # largest standard deviation of the start velocity (from the fit's covariance)
     tilt_sigma_deg: float         # largest standard deviation of the gravity direction
-
-
-def _log_angle(R: np.ndarray) -> np.ndarray:
-    """so(3) log of ``R`` (rotation vector)."""
-    c = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    th = np.arccos(c)
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    return w * (0.5 if th < 1e-9 else th / (2.0 * np.sin(th)))
 
 
 class _Imu:
@@ -162,7 +159,7 @@ def _gyro_bias(imu: _Imu, pairs, R_bc: np.ndarray, iterations: int = 3, max_bias
 
     def residual(b):
         Rs = imu.rotations(b)
-        return np.stack([_log_angle(Rv.T @ (Rs[i].T @ Rs[j])) for i, j, Rv in vis])        # (P,3)
+        return np.stack([gtsam.Rot3.Logmap(gtsam.Rot3(Rv.T @ (Rs[i].T @ Rs[j]))) for i, j, Rv in vis])   # (P,3)
 
     for _ in range(iterations):
         r = residual(bg)
@@ -282,7 +279,6 @@ class _Solution:
     g0: np.ndarray             # gravity, B0
     bg: np.ndarray             # gyroscope bias
     P: np.ndarray              # (F,3) points, B0
-    cost: float = np.inf       # Σ sin² of the ray angles
     cov: np.ndarray | None = None   # covariance of (v0, g0 or its 2-DoF direction, bg) at the end
 
 
@@ -344,7 +340,7 @@ def _refine(rays: _Rays, make_geo, sol: _Solution, gravity: float | None = None,
             break
     dof = max(2 * len(rays.f) - (S.shape[0] if S is not None else 0) - 3 * rays.n_feat, 1)
     cov = None if S is None else np.linalg.pinv(S) * best / dof
-    return _Solution(v0, g0, bg, P, best, cov)
+    return _Solution(v0, g0, bg, P, cov)
 
 
 def motion_start(samples: ImuSamples, t_frames_ns: np.ndarray, tracks: list[tuple[np.ndarray, np.ndarray]],
@@ -362,7 +358,8 @@ def motion_start(samples: ImuSamples, t_frames_ns: np.ndarray, tracks: list[tupl
     sel = np.arange(0, len(t_ns), cfg.frame_step)
     t_ns = t_ns[sel]
     tracks = [tracks[i] for i in sel]
-    R_bc, t_bc = np.asarray(T_body_cam)[:3, :3], np.asarray(T_body_cam)[:3, 3]
+    T_bc = np.asarray(T_body_cam, np.float64)
+    R_bc = T_bc[:3, :3]
     R_bi = np.eye(3) if T_body_imu is None else np.asarray(T_body_imu)[:3, :3]
     imu = _Imu(samples, t_ns, R_bi, max_gap_ns)
 
@@ -381,18 +378,13 @@ def motion_start(samples: ImuSamples, t_frames_ns: np.ndarray, tracks: list[tupl
     fi = np.array([(i, f) for f, o in enumerate(feats) for i, _ in o], np.int64)
     u = np.c_[np.array([p for o in feats for _, p in o]), np.ones(len(fi))]
     rays = _Rays(fi[:, 0], fi[:, 1], u / np.linalg.norm(u, axis=1, keepdims=True), len(feats))
-    T_bc = np.asarray(T_body_cam, np.float64)
 
     def make_geo(r: _Rays, b: np.ndarray) -> _Geometry:
         return _Geometry(imu, times, T_bc, r, b)
 
     geo = make_geo(rays, bg)
-    first = np.full(rays.n_feat, -1)
-    last = np.zeros(rays.n_feat, np.int64)
-    for k, (i, f) in enumerate(zip(rays.i, rays.f)):      # rays are grouped by feature, in frame order
-        if first[f] < 0:
-            first[f] = k
-        last[f] = k
+    first = np.flatnonzero(np.r_[True, rays.f[1:] != rays.f[:-1]])   # rays are grouped by feature, in frame
+    last = np.r_[first[1:] - 1, len(rays.f) - 1]                       #   order: each one's first and last ray
     parallax_deg = float(np.degrees(np.median(np.arccos(np.clip(
         np.einsum("ki,ki->k", geo.d[first], geo.d[last]), -1.0, 1.0)))))   # rotation removed by the gyroscope
     if parallax_deg < cfg.min_parallax_deg:

@@ -26,6 +26,15 @@ from frontend.detectors import in_mask
 from frontend.errors import FrontendError
 
 
+def shi_tomasi_corners(img: np.ndarray, mask: Optional[np.ndarray], max_corners: int, min_distance_px: float
+                       ) -> np.ndarray:
+    """Up to ``max_corners`` Shi–Tomasi corners (K,2) float32 of ``img`` (uint8 H×W) inside ``mask`` (bool H×W,
+    None = all), strongest first, at least ``min_distance_px`` apart (quality level 0.01)."""
+    m = None if mask is None else np.asarray(mask, bool).astype(np.uint8)
+    c = cv2.goodFeaturesToTrack(img, int(max_corners), 0.01, float(min_distance_px), mask=m)
+    return np.zeros((0, 2), np.float32) if c is None else c.reshape(-1, 2)
+
+
 @dataclass(frozen=True)
 class KltConfig:
     """Settings of :class:`KltTracker`."""
@@ -92,17 +101,11 @@ class KltTracker:
             ids, pts, out = ids[keep], pts[keep], out[keep]
         seeds = np.asarray(keypoints_px, np.float32).reshape(-1, 2)
         if self.config.seed_corners and len(ids) < self.config.max_tracks:
-            seeds = self._corners(img, mask)
+            seeds = shi_tomasi_corners(img, mask, 2 * self.config.max_tracks, self.config.min_distance_px)
         ids, pts = self._seed(ids, pts, seeds, (h, w))
         out = np.concatenate([out, np.zeros(len(ids) - len(out), np.int32)])    # new tracks start inside the mask
         self._prev, self._ids, self._pts, self._out = img, ids, pts, out
         return ids.copy(), pts.astype(np.float64)
-
-    def _corners(self, img: np.ndarray, mask: Optional[np.ndarray]) -> np.ndarray:
-        """Shi–Tomasi corners (K,2) of ``img`` inside ``mask``, strongest first."""
-        m = None if mask is None else np.asarray(mask, bool).astype(np.uint8)
-        c = cv2.goodFeaturesToTrack(img, 2 * self.config.max_tracks, 0.01, self.config.min_distance_px, mask=m)
-        return np.zeros((0, 2), np.float32) if c is None else c.reshape(-1, 2)
 
     def _inside(self, pts: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
         """bool (K,): the point is at least ``border_px`` inside the image."""

@@ -683,10 +683,8 @@ def motion_start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int, asked
     ``motion_init.window_s`` seconds from ``t0_ns``, aligned with the IMU (:func:`backend.vi_init.motion_start`).
     An InputError that names the other starts when the alignment cannot be trusted (``asked``: it was
     requested with ``--init motion``, not chosen by ``auto`` for want of a still start)."""
-    import cv2
-
     from backend.vi_init import MotionInitError, motion_start
-    from frontend.tracking import KltTracker
+    from frontend.tracking import KltTracker, shi_tomasi_corners
     from ldyno.proxies import imu_noise_of
     mcfg = cfg.motion_init
     hint = ("start at a still frame (--first-frame), or pass --init groundtruth (an evaluation aid) or --init still "
@@ -707,8 +705,7 @@ def motion_start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int, asked
             if cfg.strict:
                 raise
             continue                    # an undecodable frame: the alignment goes on without it
-        corners = cv2.goodFeaturesToTrack(img, 300, 0.01, 15.0)
-        ids, pts = tracker.step(img, np.zeros((0, 2), np.float32) if corners is None else corners.reshape(-1, 2))
+        ids, pts = tracker.step(img, shi_tomasi_corners(img, None, 300, 15.0))
         t_used.append(int(t_all[k]))
         tracks.append((ids, cam.undistort_points(pts) if len(pts) else pts))
     try:
