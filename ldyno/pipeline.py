@@ -230,9 +230,9 @@ class _MaskMaker:
                 self.random_tracks = masking.check_mask(masking.cells_to_mask(
                     masking.random_cells(self.grid, cfg.track_keep_ratio, image_hw, seed=cfg.seed), image_hw))
 
-    def __call__(self, k: int, prev_img: Optional[np.ndarray], img: np.ndarray,
-                 dynamic_mask: Optional[np.ndarray] = None):
-        """(mask bool H×W or None, scores (M,N) or None, kept cells (M,N) or None, attention ms).
+    def __call__(self, k: int, img: np.ndarray, dynamic_mask: Optional[np.ndarray] = None):
+        """(mask bool H×W or None, scores (M,N) or None, kept cells (M,N) or None, attention ms) of frame ``k``.
+        Frames come in order: the learned mask pairs each with an earlier decoded one (the scorer keeps them).
         ``dynamic_mask``: frame ``k``'s (oracle only; read from the sequence when not given)."""
         from frontend import masking
         cfg = self.cfg
@@ -244,7 +244,7 @@ class _MaskMaker:
             dyn = dynamic_mask if dynamic_mask is not None else self.seq.images.load_dynamic_mask(k)
             return masking.oracle_mask(dyn, cfg.oracle_dilate_px), None, None, 0.0
         t0 = time.perf_counter()
-        scores = self.scorer.scores(prev_img if prev_img is not None else img, img)
+        scores = self.scorer.score_frame(img)      # paired with the frame model.pair_gap decoded frames before
         ms = (time.perf_counter() - t0) * 1e3
         cells = masking.select_cells(scores, cfg.keep_ratio, self.hw)
         return masking.cells_to_mask(cells, self.hw), scores, cells, ms
@@ -266,13 +266,13 @@ class _MaskMaker:
         ``detect(img, mask)`` overlap matching, geometry and the smoother on the other core (same inputs in
         the same order, so the same results). ``track(img, features, mask)``, if given, runs there too, after
         the detection, frame by frame in order; its result is appended. ``frames``: a FramePrefetcher; a frame it
-        could not decode (skip mode) yields None, and the next frame's "previous image" is the last decoded one."""
+        could not decode (skip mode) yields None, and the learned mask pairs the next frames with decoded ones only."""
         from concurrent.futures import ThreadPoolExecutor
         n = self.cfg.threads if self.scorer is not None else None
         init = None if n is None else (lambda: _torch_threads(n).__enter__())   # this thread's torch threads
 
-        def job(k: int, prev_img, img, dyn):
-            mask, scores, cells, a_ms = self(k, prev_img, img, dyn)
+        def job(k: int, img, dyn):
+            mask, scores, cells, a_ms = self(k, img, dyn)
             t0 = time.perf_counter()
             feat = detect(img, mask)
             det_ms = (time.perf_counter() - t0) * 1e3
@@ -285,15 +285,15 @@ class _MaskMaker:
             return frames.load_dynamic_mask(k) if oracle else None
 
         with ThreadPoolExecutor(max_workers=1, thread_name_prefix="ldyno-mask", initializer=init) as pool:
-            def submit(k: int, prev_img):
+            def submit(k: int):
                 cur = frames.load(k)
-                return (None, prev_img) if cur is None else (pool.submit(job, k, prev_img, cur, dyn(k)), cur)
+                return None if cur is None else pool.submit(job, k, cur, dyn(k))
 
-            fut, img = submit(int(idx[0]), None)
+            fut = submit(int(idx[0]))
             for j in range(len(idx)):
                 res = None if fut is None else fut.result()
                 if j + 1 < len(idx):
-                    fut, img = submit(int(idx[j + 1]), img)
+                    fut = submit(int(idx[j + 1]))
                 yield res
 
 

@@ -187,12 +187,19 @@ def sequence_proxies(seq: Sequence, *, window_s: float | None = None, init: str 
                     cov_body=w.cov_body, rel6_cam=rel6(w.T_cam0_cam1))
 
 
+def vio_estimate_config():
+    """The :class:`~ldyno.pipeline.RunConfig` of :func:`vio_estimate`: full image, ORB, VIO, init auto, the rest
+    the defaults (so a changed default changes the estimate; caches key on this config)."""
+    from ldyno.pipeline import RunConfig
+    return RunConfig(mask="none", backend="vio", init="auto")
+
+
 def vio_estimate(seq: Sequence, progress: bool = False) -> NavStateArrays:
     """The project's own estimate of ``seq``: the visual-inertial smoother on the full image (mask none, ORB,
-    init auto: a still start found in the IMU; no ground truth is read), its states keyed by the camera
-    timestamps of the frames (the camera–IMU offset taken off)."""
-    from ldyno.pipeline import RunConfig, frame_times_imu, run_sequence
-    cfg = RunConfig(mask="none", backend="vio", init="auto")
+    init auto: a still start found in the IMU, else the start from motion; no ground truth is read), its states
+    keyed by the camera timestamps of the frames (the camera–IMU offset taken off)."""
+    from ldyno.pipeline import frame_times_imu, run_sequence
+    cfg = vio_estimate_config()
     images = seq.require_images()
     res = run_sequence(seq, cfg, progress=progress)
     st = res.states

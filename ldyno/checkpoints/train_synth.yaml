@@ -4,6 +4,6 @@ lr: 2.0e-4                # at 1e-3 the validation mask metric was best after th
 lr_schedule: cosine       # from lr down to lr · lr_min_ratio (0.1) over the run's epochs
 window_stride: 4          # every training pair once per epoch (window 5): more epochs in the same CPU time
 consistency:
-  label_gap: 8            # chosen on validation seed 200: label recall 0.49 vs 0.36 at gap 4, precision 0.74 both
+  label_gaps: [8]         # chosen on validation seed 200: label recall 0.49 vs 0.36 at gap 4, precision 0.74 both
   unlabelled_target: 0.25 # cells without matches rank below static textured ones (0.5: the mask kept textureless
                           #   cells; validation informedness 0.373 at 0.25 vs 0.287 at 0.5)

@@ -1,6 +1,7 @@
 """``compare`` (paper Table 1): PoseNet's relative poses vs the IMU proxies vs ground truth on one sequence.
 
-Every consecutive camera pair gets three relative camera poses ``T_cam_k_cam_k+1``: PoseNet's prediction,
+Every camera pair (k, k + g), g the checkpoint's ``model.pair_gap`` (1: consecutive frames), gets three relative
+camera poses ``T_cam_k_cam_k+g``: PoseNet's prediction,
 the windowed IMU proxy (the training target; start states from the full-image VIO unless ``--init`` says) and the
 ground truth. Errors: translation ‖Δt‖ (m) and rotation angle (deg). Reported per window of the model's
 LSTM (mean over its pairs) and over all pairs (mean, median), JSON + markdown.
@@ -25,24 +26,27 @@ PAIRS = (("posenet", "proxy"), ("posenet", "groundtruth"), ("zero", "proxy"), ("
 
 def compare(seq: Sequence, checkpoint: str | Path, window: int | None = None, init: str = "vio") -> dict[str, Any]:
     """The comparison as a JSON-ready dict (see the module docstring)."""
+    from ldyno.model.checkpoint import load_checkpoint
     from ldyno.model.inference import predict_relative_poses
-    from ldyno.training.geometry import pose_errors
+    from ldyno.training.geometry import compose_over_gap, pose_errors
     from ldyno.training.targets import groundtruth_rel6, proxy_rel6
     images = seq.require_images()
     frames = np.stack([images.load(i) for i in range(len(images))])
-    est = {"posenet": predict_relative_poses(checkpoint, frames, window), "proxy": proxy_rel6(seq, init)}
+    ckpt = load_checkpoint(checkpoint)
+    gap = int((ckpt.get("model_config") or {}).get("pair_gap", 1))   # PoseNet relates frames k and k + gap
+    est = {"posenet": predict_relative_poses(checkpoint, frames, window),
+           "proxy": compose_over_gap(proxy_rel6(seq, init), gap)}
     est["zero"] = np.zeros_like(est["proxy"])       # zero motion: identity relative pose [t = 0, so3 log = 0]
     gt = groundtruth_rel6(seq)
     if gt is not None:
-        est["groundtruth"] = gt
+        est["groundtruth"] = compose_over_gap(gt, gap)
     w = window
     if w is None:
-        from ldyno.model.checkpoint import load_checkpoint
-        w = int((load_checkpoint(checkpoint).get("train_config") or {}).get("window", 5))
-    n = len(frames) - 1
+        w = int((ckpt.get("train_config") or {}).get("window", 5))
+    n = len(frames) - gap
     starts = list(range(0, n, w - 1))
     result: dict[str, Any] = {"dataset": seq.dataset, "sequence": seq.name, "checkpoint": str(checkpoint),
-                              "pairs": n, "window": w,
+                              "pairs": n, "pair_gap": gap, "window": w,
                               "mean_translation_m": float(np.mean(np.linalg.norm(est["proxy"][:, :3], axis=1))),
                               "comparisons": {}}
     for a, b in PAIRS:

@@ -14,6 +14,8 @@ class ModelConfig:
 
     input_width: int = 192        # frames are resized to this width before the network (752 → 192, ≈4×)
     input_height: int = 120       # ... and this height (480 → 120); must be a multiple of `stride`
+    pair_gap: int = 1             # frames between the two images of a pair: the net sees frame k−pair_gap with frame
+                                  #   k (at 20 Hz a gap of 1 is 50 ms of motion, a fraction of a pixel at 192 px)
     stride: int = 8               # FeatureNet output stride: one cell = stride×stride input pixels
     encoder_channels: tuple[int, ...] = (16, 32)  # siamese (shared) per-image conv stages, each stride 2
     feature_channels: int = 64    # C of the fused pair feature map C×M×N
@@ -33,6 +35,8 @@ class ModelConfig:
 
     def validate(self) -> "ModelConfig":
         from ldyno.errors import InputError
+        if self.pair_gap < 1:
+            raise InputError(f"model.pair_gap must be >= 1, got {self.pair_gap}")
         n_stages = len(self.encoder_channels) + 1
         if self.stride != 2 ** n_stages:
             raise InputError(f"model.stride {self.stride} must be 2**(len(encoder_channels)+1) = {2 ** n_stages}")

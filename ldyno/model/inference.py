@@ -10,6 +10,7 @@ that resize and is refused, naming both sizes.
 from __future__ import annotations
 
 import time
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +35,9 @@ class AttentionScorer:
     """Score grids from a trained LdynoNet (FeatureNet + AttentionNet only; PoseNet is not run).
 
     ``smoothing`` in [0, 1): exponential moving average of the scores across consecutive calls
-    (``s_t = (1 − a)·raw_t + a·s_{t−1}``); 0 = none. Call :meth:`reset` between sequences.
+    (``s_t = (1 − a)·raw_t + a·s_{t−1}``); 0 = none. :meth:`score_frame` feeds a sequence frame by frame and
+    pairs each frame with the one ``pair_gap`` frames before it (the model's config). Call :meth:`reset`
+    between sequences.
     """
 
     def __init__(self, model: LdynoNet, *, device: str = "cpu", threads: int | None = None, smoothing: float = 0.0,
@@ -48,6 +51,7 @@ class AttentionScorer:
         self.smoothing = smoothing
         self.source = source
         self._prev: np.ndarray | None = None
+        self._history: deque = deque(maxlen=self.config.pair_gap)   # the last pair_gap frames (score_frame)
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: str = "cpu", threads: int | None = None,
@@ -64,8 +68,17 @@ class AttentionScorer:
         return self.config.grid_shape
 
     def reset(self) -> None:
-        """Forget the smoothing state (start of a new sequence)."""
+        """Forget the smoothing state and the frame history (start of a new sequence)."""
         self._prev = None
+        self._history.clear()
+
+    def score_frame(self, img: np.ndarray) -> np.ndarray:
+        """Attention of the next frame of a sequence, paired with the frame ``pair_gap`` calls before it (the
+        oldest one seen so far near the start; the frame itself on the first call). (M, N), sums to 1."""
+        prev = self._history[0] if self._history else img
+        out = self.scores(prev, img)
+        self._history.append(img)
+        return out
 
     def _check(self, img: np.ndarray, name: str) -> None:
         if not isinstance(img, np.ndarray) or img.dtype != np.uint8 or img.ndim != 2:
@@ -150,11 +163,16 @@ def predict_relative_poses(checkpoint: str | Path, frames: np.ndarray, window: i
     if abs((w / h) / (c.input_width / c.input_height) - 1.0) > MAX_ASPECT_MISMATCH:
         raise InputError(f"frames are {w}x{h} but the checkpoint's model expects {c.input_width}x{c.input_height}"
                          " (or a frame of that aspect ratio, which is resized)", checkpoint)
+    g = c.pair_gap
+    if len(frames) <= g:
+        raise InputError(f"{len(frames)} frames hold no pair {g} frames apart (model.pair_gap)", checkpoint)
     small = np.stack([_resize(f, c.input_width, c.input_height) for f in frames])
-    out = np.zeros((len(frames) - 1, 6))
+    out = np.zeros((len(frames) - g, 6))
     with torch.inference_mode():
-        for s in range(0, len(frames) - 1, window - 1):
-            e = min(s + window, len(frames))
-            x = torch.from_numpy(small[s:e]).to(device).float().div_(255.0)[None]   # (1, W, H, W_img)
-            out[s:e - 1] = model(x).pose[0].double().cpu().numpy()
+        for r in range(g):
+            sub = small[r::g]                                   # frames r, r+g, r+2g, …
+            for s in range(0, len(sub) - 1, window - 1):
+                e = min(s + window, len(sub))
+                x = torch.from_numpy(sub[s:e]).to(device).float().div_(255.0)[None]   # (1, W, H, W_img)
+                out[r + g * s: r + g * (e - 1): g] = model(x).pose[0].double().cpu().numpy()
     return out

@@ -39,7 +39,7 @@ class LdynoNet(nn.Module):
     def forward(self, frames: torch.Tensor) -> NetOutput:
         """Poses and attention for windows.
 
-        frames: (B, W, H, W_img) float in [0, 1], W ≥ 2 consecutive frames per window.
+        frames: (B, W, H, W_img) float in [0, 1], W ≥ 2 frames per window, ``pair_gap`` frames apart.
         returns: NetOutput with P = W − 1 pairs per window.
         """
         b, w, h, wi = frames.shape

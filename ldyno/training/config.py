@@ -24,14 +24,21 @@ class ConsistencyConfig:
 
     orb_features: int = 1000      # ORB keypoints per full-size frame
     match_ratio: float = 0.8      # Lowe ratio for mutual nearest-neighbour matching
-    label_gap: int = 4            # labels of pair (k, k+1) come from matching frame k+1−gap with k+1 under the
-                                  # composed proxies: a longer baseline shows slow independent motion better
+    label_gaps: tuple[int, ...] = (8,)   # labels of pair (k, k+1) come from matching frame k+1−gap with k+1 under
+                                  # the composed proxies, for each gap (counts summed): a longer baseline shows slow
+                                  # independent motion better (validation seeds 200-202, match-label recall 0.31 at
+                                  # gap 4, 0.48 at 8, 0.62 at 16, precision 0.80-0.83 at all)
     consistent_px: float = 1.0    # Sampson distance (px, undistorted) below which a match is consistent
     inconsistent_px: float = 2.0  # ... above which it is inconsistent (between: no label)
     min_translation_m: float = 0.002  # below this baseline use the rotation-only (homography) error instead
     unlabelled_target: float = 0.25   # target of cells without matches: below consistent textured cells (at 0.5 the
                                       #   mask learnt to keep textureless cells: validation informedness 0.29 vs 0.37)
     unlabelled_weight: float = 0.1    # ... and its BCE weight (0 = ignore cells without matches)
+    inconsistent_cell_count: int = 0  # ≥ 1: a cell with at least this many inconsistent matches (all gaps together)
+                                      #   is labelled inconsistent outright (target 0), as a moving object's cell also
+                                      #   holds matches that happen to look consistent; 0 = off (target = consistent
+                                      #   share). With label_gaps (8, 12, 16) and 2 the mask avoided more moving
+                                      #   objects but kept fewer static features (checkpoint README): not shipped
     inconsistent_weight: float = 4.0  # BCE weight of a fully inconsistent cell (linear in 1 − target from 1):
                                       # moving objects look consistent in some pairs, so their evidence counts more
 
@@ -76,8 +83,11 @@ class TrainConfig:
             raise InputError(f"train.window must be >= 2, got {self.window}")
         if self.epochs < 1 or self.batch_size < 1 or self.window_stride < 1:
             raise InputError("train.epochs, batch_size and window_stride must be >= 1")
-        if self.consistency.label_gap < 1:
-            raise InputError(f"train.consistency.label_gap must be >= 1, got {self.consistency.label_gap}")
+        gaps = self.consistency.label_gaps
+        if not gaps or min(gaps) < 1 or len(set(gaps)) != len(gaps):
+            raise InputError(f"train.consistency.label_gaps must be distinct integers >= 1, got {list(gaps)}")
+        if self.consistency.inconsistent_cell_count < 0:
+            raise InputError("train.consistency.inconsistent_cell_count must be >= 0")
         if not 0.0 < self.val_keep_ratio <= 1.0 or not 0.0 <= self.val_smoothing < 1.0:
             raise InputError("train.val_keep_ratio must be in (0, 1] and train.val_smoothing in [0, 1)")
         if not 0.0 <= self.lr_min_ratio <= 1.0:

@@ -16,8 +16,8 @@ from frontend.matching import match
 from ldyno.data.sequence import Sequence
 from ldyno.errors import InputError
 from ldyno.training.config import AugmentConfig, TrainConfig
-from ldyno.training.consistency import cell_labels
-from ldyno.training.geometry import T_from_rel6, rel6_from_T
+from ldyno.training.consistency import cell_counts, cell_targets
+from ldyno.training.geometry import T_from_rel6, compose_over_gap, rel6_from_T
 from ldyno.training.targets import groundtruth_rel6, proxy_rel6
 
 
@@ -28,7 +28,7 @@ class SequenceData:
     proxy6: np.ndarray                 # (F−1, 6) float32 IMU proxy [t, so3 log] per consecutive pair
     gt6: np.ndarray | None             # (F−1, 6) float32 ground truth (metrics only) or None
     cell_target: np.ndarray | None     # (F−1, M, N) float32 fraction of consistent matches per cell of frame
-                                       # k+1 (matched with frame max(0, k+1−label_gap))
+                                       # k+1 (matched with frames max(0, k+1−gap), gap in label_gaps)
     cell_weight: np.ndarray | None     # (F−1, M, N) float32: 1 where a cell has labelled matches, else
                                        # ConsistencyConfig.unlabelled_weight
     label_counts: dict | None = None   # labelled matches vs the renderer's dynamic mask (a report, never a target):
@@ -71,7 +71,7 @@ def load_sequence_data(seq: Sequence, cfg: TrainConfig, *, progress: bool = Fals
     orb = create_detector("orb", DetectorConfig(max_keypoints=cc.orb_features)) if want_labels else None
     frames = np.empty((len(images), mc.input_height, mc.input_width), np.uint8)
     targets, weights = [], []
-    recent: deque = deque(maxlen=cc.label_gap)      # features of the last `label_gap` frames
+    recent: deque = deque(maxlen=max(cc.label_gaps))   # features of the last max(label_gaps) frames
     T_rel = T_from_rel6(proxy6.astype(np.float64))  # (F−1, 4, 4) proxy T_cam_k_cam_k+1
     for i in tqdm(range(len(images)), desc=f"load {seq.name}", disable=not progress, leave=False):
         img = images.load(i)
@@ -79,17 +79,21 @@ def load_sequence_data(seq: Sequence, cfg: TrainConfig, *, progress: bool = Fals
         if want_labels:
             cur = orb.detect(img, None, None)
             if recent:
-                src = i - len(recent)                # frame max(0, i − label_gap)
-                ref = recent[0]
-                ij = match(ref.descriptors, cur.descriptors, orb.norm, cc.match_ratio)
-                k0 = ref.keypoints_px[ij[:, 0]].astype(np.float64)
-                k1 = cur.keypoints_px[ij[:, 1]].astype(np.float64)
-                T = np.linalg.multi_dot([np.eye(4), *T_rel[src:i]]) if i - src > 1 else T_rel[src]
-                t, w = cell_labels(k0, k1, seq.camera, rel6_from_T(T), mc.grid_shape, cc)
+                n_cons = n_inc = 0.0
+                for gap in sorted({min(g, len(recent)) for g in cc.label_gaps}):   # early frames: fewer, shorter
+                    src = i - gap                        # frame max(0, i − gap)
+                    ref = recent[-gap]
+                    ij = match(ref.descriptors, cur.descriptors, orb.norm, cc.match_ratio)
+                    k0 = ref.keypoints_px[ij[:, 0]].astype(np.float64)
+                    k1 = cur.keypoints_px[ij[:, 1]].astype(np.float64)
+                    rel = rel6_from_T(np.linalg.multi_dot([np.eye(4), *T_rel[src:i]]) if gap > 1 else T_rel[src])
+                    c, n = cell_counts(k0, k1, seq.camera, rel, mc.grid_shape, cc)
+                    n_cons, n_inc = n_cons + c, n_inc + n
+                    if counts is not None and len(k1):
+                        _count_labels(counts, k0, k1, seq, rel, i, src, cc)
+                t, w = cell_targets(n_cons, n_inc, cc)
                 targets.append(t)
                 weights.append(w)
-                if counts is not None and len(k1):
-                    _count_labels(counts, k0, k1, seq, rel6_from_T(T), i, src, cc)
             recent.append(cur)
     return SequenceData(name=seq.name, frames=frames, proxy6=proxy6,
                         gt6=None if gt6 is None else gt6.astype(np.float32),
@@ -117,34 +121,51 @@ def _count_labels(counts: dict, k0: np.ndarray, k1: np.ndarray, seq: Sequence, r
     counts["consistent_static"] += int((con & ~dyn).sum())
 
 
+def window_span(cfg: TrainConfig) -> int:
+    """Frames a training window covers: ``window`` frames, ``model.pair_gap`` apart."""
+    return (cfg.window - 1) * cfg.model.pair_gap + 1
+
+
 def split_windows(data: list[SequenceData], cfg: TrainConfig) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
     """(train, val) windows as (sequence index, first frame). Split by time: the last ``val_fraction`` of each
     sequence's frames is validation; training windows overlap (``window_stride``), validation windows tile
     their part so each validation pair counts once."""
-    w = cfg.window
+    span = window_span(cfg)
     train, val = [], []
     for si, d in enumerate(data):
         f = len(d.frames)
-        split = f - max(w, int(round(cfg.val_fraction * f)))
-        if split < w:
-            raise InputError(f"sequence {d.name}: {f} frames are too few for window {w} with val_fraction "
-                             f"{cfg.val_fraction}")
-        train += [(si, s) for s in range(0, split - w + 1, cfg.window_stride)]
-        val += [(si, s) for s in range(split, f - w + 1, w - 1)]
+        split = f - max(span, int(round(cfg.val_fraction * f)))
+        if split < span:
+            raise InputError(f"sequence {d.name}: {f} frames are too few for window {cfg.window} (pair gap "
+                             f"{cfg.model.pair_gap}) with val_fraction {cfg.val_fraction}")
+        train += [(si, s) for s in range(0, split - span + 1, cfg.window_stride)]
+        val += [(si, s) for s in range(split, f - span + 1, span - 1)]
     return train, val
 
 
-def make_batch(data: list[SequenceData], windows: list[tuple[int, int]], w: int) -> dict[str, torch.Tensor | None]:
-    """Stack windows: frames (B, W, H, W_img) float in [0,1]; proxy (B, W−1, 6); gt (B, W−1, 6) or None;
-    cell_target / cell_weight (B, W−1, M, N) or None."""
-    def stack(attr: str):
+def _compose_pairs(rel6: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """(F−1, 6) consecutive-pair poses → (len(idx)−1, 6) poses of the pairs (idx[j], idx[j+1]), equally spaced."""
+    gap = int(idx[1] - idx[0])
+    return compose_over_gap(rel6[idx[0]:idx[-1]], gap)[::gap].astype(rel6.dtype)
+
+
+def make_batch(data: list[SequenceData], windows: list[tuple[int, int]], w: int,
+               gap: int = 1) -> dict[str, torch.Tensor | None]:
+    """Stack windows of ``w`` frames ``gap`` apart: frames (B, W, H, W_img) float in [0,1]; proxy (B, W−1, 6) and
+    gt (B, W−1, 6) or None (the pair motions, composed over the gap); cell_target / cell_weight (B, W−1, M, N) of
+    each pair's second frame, or None."""
+    idx = [s + gap * np.arange(w) for _, s in windows]
+
+    def stack(attr: str, pose: bool):
         arrs = [getattr(data[si], attr) for si, _ in windows]
         if any(a is None for a in arrs):
             return None
-        return torch.from_numpy(np.stack([a[s:s + w - 1] for a, (_, s) in zip(arrs, windows)]))
-    frames = np.stack([data[si].frames[s:s + w] for si, s in windows])
-    return {"frames": torch.from_numpy(frames).float().div_(255.0), "proxy": stack("proxy6"),
-            "gt": stack("gt6"), "cell_target": stack("cell_target"), "cell_weight": stack("cell_weight")}
+        rows = [_compose_pairs(a, i) if pose else a[i[1:] - 1] for a, i in zip(arrs, idx)]
+        return torch.from_numpy(np.stack(rows))
+    frames = np.stack([data[si].frames[i] for (si, _), i in zip(windows, idx)])
+    return {"frames": torch.from_numpy(frames).float().div_(255.0), "proxy": stack("proxy6", True),
+            "gt": stack("gt6", True), "cell_target": stack("cell_target", False),
+            "cell_weight": stack("cell_weight", False)}
 
 
 def photometric_augment(frames: torch.Tensor, cfg: AugmentConfig, gen: torch.Generator) -> torch.Tensor:

@@ -51,3 +51,15 @@ def pose_errors(pred6: np.ndarray, ref6: np.ndarray) -> tuple[np.ndarray, np.nda
     dR = np.swapaxes(so3_exp(pred6[..., 3:]), -1, -2) @ so3_exp(ref6[..., 3:])
     r_err = np.degrees(np.linalg.norm(so3_log(dR), axis=-1))
     return t_err, r_err
+
+
+def compose_over_gap(rel6: np.ndarray, gap: int) -> np.ndarray:
+    """(F−1, 6) poses of consecutive pairs → (F−gap, 6) poses of the pairs (k, k+gap) (``gap`` steps composed)."""
+    rel6 = np.asarray(rel6, dtype=np.float64)
+    if gap == 1:
+        return rel6
+    T = T_from_rel6(rel6)
+    acc = T[: len(T) - gap + 1].copy()
+    for j in range(1, gap):
+        acc = acc @ T[j: len(T) - gap + 1 + j]
+    return rel6_from_T(acc)

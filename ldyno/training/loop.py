@@ -91,7 +91,7 @@ def _run_batches(model, data, windows, cfg: TrainConfig, device, *, train: bool,
     use_cons = uses_labels(cfg)
     use_pose = cfg.objective in ("pose", "pose+consistency")
     for i in range(0, len(windows), cfg.batch_size):
-        batch = make_batch(data, windows[i:i + cfg.batch_size], cfg.window)
+        batch = make_batch(data, windows[i:i + cfg.batch_size], cfg.window, cfg.model.pair_gap)
         frames = batch["frames"]
         if train:
             frames = photometric_augment(frames, cfg.augment, gen)
@@ -282,12 +282,14 @@ def _fmt(v) -> str:
 
 def cached_vio_estimate(seq: Sequence, cache: Path):
     """:func:`ldyno.proxies.vio_estimate` of ``seq``, read from / written to ``cache`` (keyed by the sequence's
-    folder, frame times and IMU samples, so a changed sequence is recomputed)."""
+    folder, frame times and IMU samples and the estimator's config, so a changed sequence or default is
+    recomputed)."""
     import hashlib
 
     from backend.imu import NavStateArrays
-    from ldyno.proxies import vio_estimate
+    from ldyno.proxies import vio_estimate, vio_estimate_config
     h = hashlib.sha256(str(Path(seq.path).resolve()).encode())
+    h.update(dump_yaml(vio_estimate_config()).encode())
     for a in (seq.require_images().t_ns, seq.imu.t_ns, seq.imu.gyro_rad_s, seq.imu.accel_m_s2):
         h.update(np.ascontiguousarray(a).tobytes())
     f = cache / f"{seq.name}-{h.hexdigest()[:16]}.npz"

@@ -2,8 +2,8 @@
 
 On each validation sequence (synthetic, with the renderer's ``cam0/dynamic_mask``) the full-image ORB keypoints
 of every frame are detected once and flagged dynamic from the mask (ground truth used for this metric only,
-never as a training target). Each epoch the model scores every pair (previous frame, frame) as ``run`` does
-(the first frame paired with itself, scores smoothed across frames by ``val_smoothing``), keeps the top cells of
+never as a training target). Each epoch the model scores every pair as ``run`` does (frame k − pair_gap with
+frame k, the first frame with itself; scores smoothed across frames by ``val_smoothing``), keeps the top cells of
 ``val_keep_ratio`` of the area (:func:`frontend.masking.select_cells`), and per frame it scores the mask as a classifier of
 static keypoints:
 
@@ -71,10 +71,11 @@ def load_validation_sequence(seq: Sequence, cfg: TrainConfig, *, orb_features: i
 
 
 @torch.no_grad()
-def frame_scores(model, frames: np.ndarray, device, batch: int = 32) -> np.ndarray:
-    """(F, M, N) raw attention of pairs (frame k−1, frame k), the first frame paired with itself."""
+def frame_scores(model, frames: np.ndarray, device, gap: int = 1, batch: int = 32) -> np.ndarray:
+    """(F, M, N) raw attention of pairs (frame k − gap, frame k), ``gap`` the model's ``pair_gap``, as ``run`` pairs
+    them (the earliest frame near the start, the first frame paired with itself)."""
     x = torch.from_numpy(frames).float().div_(255.0)[:, None]
-    prev = torch.cat([x[:1], x[:-1]])
+    prev = x[np.maximum(np.arange(len(x)) - gap, 0)]
     out = []
     for i in range(0, len(x), batch):
         s, _, _ = model.attend(prev[i:i + batch].to(device), x[i:i + batch].to(device))
@@ -90,7 +91,7 @@ def mask_metric(model, vals: list[ValidationSequence], cfg: TrainConfig, device)
     learned, recall, drecall, full, kept = [], [], [], [], []
     try:
         for v in vals:
-            raw = frame_scores(model, v.frames, device)
+            raw = frame_scores(model, v.frames, device, cfg.model.pair_gap)
             prev = None
             ratios, recalls, drecalls, counts = [], [], [], []
             for k in range(len(raw)):

@@ -68,7 +68,7 @@ def test_the_random_controls_track_mask_is_the_same_held_draw_at_the_tracks_area
     from ldyno.pipeline import RunConfig, _MaskMaker
     hw = (480, 752)
     m = _MaskMaker(RunConfig(mask="random", keep_ratio=0.51, track_keep_ratio=0.75, seed=3), None, hw)
-    keep, _, _, _ = m(0, None, np.zeros(hw, np.uint8))
+    keep, _, _, _ = m(0, np.zeros(hw, np.uint8))
     tracks = m.track_mask(keep, None)
     assert abs(keep.mean() - 0.51) < 0.03 and abs(tracks.mean() - 0.75) < 0.03
     assert np.all(tracks[keep])                                      # nested: the keep cells are track cells

@@ -105,6 +105,29 @@ def test_ema_smoothing():
         AttentionScorer(model, smoothing=1.0)
 
 
+def test_pair_gap_pairs_each_frame_with_the_one_gap_frames_before(tmp_path):
+    torch.manual_seed(0)
+    model = LdynoNet(dataclasses.replace(TINY, pair_gap=3))
+    rng = np.random.default_rng(1)
+    f = [rng.integers(0, 256, (24, 32), dtype=np.uint8) for _ in range(8)]
+    feed, pair = AttentionScorer(model), AttentionScorer(model)
+    for k in range(8):      # frame k with frame max(k − 3, 0): what the training windows and validation see
+        np.testing.assert_array_equal(feed.score_frame(f[k]), pair.scores(f[max(k - 3, 0)], f[k]))
+    feed.reset()
+    np.testing.assert_array_equal(feed.score_frame(f[5]), pair.scores(f[5], f[5]))
+    # PoseNet: one pose per pair (k, k+3), each interleaved subsequence f[r::3] in windows
+    from ldyno.model.inference import predict_relative_poses
+    _save(tmp_path / "g3.pt", model)
+    poses = predict_relative_poses(tmp_path / "g3.pt", np.stack(f), window=3)
+    assert poses.shape == (5, 6)
+    with torch.inference_mode():
+        x = torch.from_numpy(np.stack(f[1::3])).float().div_(255.0)[None]    # frames 1, 4, 7: pairs (1,4), (4,7)
+        want = model.eval()(x).pose[0].double().numpy()
+    np.testing.assert_allclose(poses[[1, 4]], want, rtol=1e-5, atol=1e-6)
+    with pytest.raises(InputError, match="pair_gap"):
+        dataclasses.replace(TINY, pair_gap=0).validate()
+
+
 def test_checkpoint_round_trip(tmp_path):
     torch.manual_seed(0)
     model = LdynoNet(TINY)

@@ -10,7 +10,7 @@ import torch
 
 from ldyno.data.sequence import CameraModel
 from ldyno.training.config import AugmentConfig, ConsistencyConfig, TrainConfig
-from ldyno.training.consistency import cell_labels, epipolar_error_px
+from ldyno.training.consistency import cell_labels, cell_targets, epipolar_error_px
 from ldyno.training.dataset import SequenceData, make_batch, photometric_augment, split_windows
 from ldyno.training.geometry import pose_errors, so3_exp, so3_log
 from ldyno.training.losses import consistency_loss, pose_loss
@@ -81,6 +81,24 @@ def test_cell_labels_mark_the_moving_cells():
     assert weight[:, :11][left].mean() > 0.9 * cc.inconsistent_weight
 
 
+def test_cell_targets_count_rule_and_summed_gaps():
+    cc = ConsistencyConfig(inconsistent_cell_count=2, unlabelled_target=0.25, inconsistent_weight=4.0)
+    n_cons = np.array([[10.0, 10.0, 0.0, 3.0]])
+    n_inc = np.array([[1.0, 2.0, 0.0, 0.0]])
+    target, weight = cell_targets(n_cons, n_inc, cc)
+    np.testing.assert_allclose(target, [[10 / 11, 0.0, 0.25, 1.0]], rtol=1e-6)   # 2 inconsistent: the cell is out
+    np.testing.assert_allclose(weight, [[1 + 3 / 11, 4.0, cc.unlabelled_weight, 1.0]], rtol=1e-6)
+    off, _ = cell_targets(n_cons, n_inc, dataclasses.replace(cc, inconsistent_cell_count=0))
+    np.testing.assert_allclose(off, [[10 / 11, 10 / 12, 0.25, 1.0]], rtol=1e-6)
+    # counts from two gaps add up before the rule: one inconsistent match in each makes two
+    t2, _ = cell_targets(np.array([[5.0]]) + np.array([[5.0]]), np.array([[1.0]]) + np.array([[1.0]]), cc)
+    assert t2[0, 0] == 0.0
+    with pytest.raises(Exception, match="label_gaps"):
+        TrainConfig(consistency=ConsistencyConfig(label_gaps=(8, 8))).validate()
+    with pytest.raises(Exception, match="label_gaps"):
+        TrainConfig(consistency=ConsistencyConfig(label_gaps=(0, 4))).validate()
+
+
 def test_losses():
     mc = TrainConfig().model
     proxy = torch.zeros(2, 3, 6)
@@ -118,6 +136,27 @@ def test_split_by_time_no_shared_frames():
     assert batch["proxy"][0, :, 0].tolist() == [3.0, 4.0, 5.0]
 
 
+def test_windows_with_a_pair_gap_compose_the_proxies():
+    from ldyno.training.geometry import T_from_rel6, compose_over_gap, rel6_from_T
+    cfg = dataclasses.replace(TrainConfig(), window=3, val_fraction=0.25,
+                              model=dataclasses.replace(TrainConfig().model, pair_gap=2))
+    rng = np.random.default_rng(2)
+    d = _fake(30)
+    d.proxy6 = (rng.normal(size=(29, 6)) * [0.05, 0.05, 0.05, 0.02, 0.02, 0.02]).astype(np.float32)
+    d.cell_target = np.arange(29, dtype=np.float32)[:, None, None] * np.ones((1, 2, 3), np.float32)
+    d.cell_weight = np.ones_like(d.cell_target)
+    train, val = split_windows([d], cfg)
+    assert max(s for _, s in train) + 4 < min(s for _, s in val)    # windows span 5 frames, no frame shared
+    batch = make_batch([d], [(0, 6)], 3, gap=2)                     # frames 6, 8, 10
+    assert [round(v * 255) for v in batch["frames"][0, :, 0, 0].tolist()] == [6, 8, 10]
+    assert batch["cell_target"][0, :, 0, 0].tolist() == [7.0, 9.0]   # the targets of frames 8 and 10
+    T = T_from_rel6(d.proxy6.astype(np.float64))
+    want = rel6_from_T(np.stack([T[6] @ T[7], T[8] @ T[9]]))
+    np.testing.assert_allclose(batch["proxy"][0].numpy(), want, atol=1e-6)
+    np.testing.assert_allclose(compose_over_gap(d.proxy6, 2)[[6, 8]], want, atol=1e-6)
+    np.testing.assert_array_equal(compose_over_gap(d.proxy6, 1), d.proxy6)
+
+
 def test_photometric_augment_is_seeded_and_pixelwise():
     x = torch.rand(2, 3, 24, 32)
     a = photometric_augment(x, AugmentConfig(), torch.Generator().manual_seed(1))
@@ -131,3 +170,26 @@ def test_photometric_augment_is_seeded_and_pixelwise():
             order = torch.argsort(x[i, j].flatten())
             vals = c[i, j].flatten()[order]
             assert torch.all(vals[1:] >= vals[:-1] - 1e-6)
+
+
+def test_the_vio_start_state_cache_keys_on_the_estimators_config(tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    import ldyno.proxies as proxies
+    from ldyno.pipeline import RunConfig
+    from ldyno.training.loop import cached_vio_estimate
+    n = 4
+    states = SimpleNamespace(t_ns=np.arange(n, dtype=np.int64), T_world_body=np.tile(np.eye(4), (n, 1, 1)),
+                             velocity=np.zeros((n, 3)), gyro_bias=np.zeros((n, 3)), accel_bias=np.zeros((n, 3)))
+    calls = []
+    monkeypatch.setattr(proxies, "vio_estimate", lambda seq: calls.append(seq.name) or states)
+    imu = SimpleNamespace(t_ns=np.arange(10, dtype=np.int64), gyro_rad_s=np.zeros((10, 3)), accel_m_s2=np.zeros((10, 3)))
+    seq = SimpleNamespace(name="s", path=str(tmp_path), imu=imu,
+                          require_images=lambda: SimpleNamespace(t_ns=np.arange(n, dtype=np.int64)))
+    cached_vio_estimate(seq, tmp_path / "cache")
+    cached_vio_estimate(seq, tmp_path / "cache")
+    assert calls == ["s"]                              # the second call read the cache
+    monkeypatch.setattr(proxies, "vio_estimate_config", lambda: RunConfig(mask="none", backend="vio", max_frames=3))
+    est = cached_vio_estimate(seq, tmp_path / "cache")
+    assert calls == ["s", "s"]                         # another estimator config is another entry
+    np.testing.assert_array_equal(est.t_ns, states.t_ns)
