@@ -26,23 +26,22 @@ PAIRS = (("posenet", "proxy"), ("posenet", "groundtruth"), ("zero", "proxy"), ("
 
 def compare(seq: Sequence, checkpoint: str | Path, window: int | None = None, init: str = "vio") -> dict[str, Any]:
     """The comparison as a JSON-ready dict (see the module docstring)."""
-    from ldyno.model.checkpoint import load_checkpoint
     from ldyno.model.inference import predict_relative_poses
     from ldyno.training.geometry import compose_over_gap, pose_errors
     from ldyno.training.targets import groundtruth_rel6, proxy_rel6
     images = seq.require_images()
     frames = np.stack([images.load(i) for i in range(len(images))])
-    ckpt = load_checkpoint(checkpoint)
-    gap = int((ckpt.get("model_config") or {}).get("pair_gap", 1))   # PoseNet relates frames k and k + gap
-    est = {"posenet": predict_relative_poses(checkpoint, frames, window),
-           "proxy": compose_over_gap(proxy_rel6(seq, init), gap)}
+    posenet = predict_relative_poses(checkpoint, frames, window)
+    gap = len(frames) - len(posenet)              # PoseNet relates frames k and k + gap (the model's pair_gap)
+    est = {"posenet": posenet, "proxy": compose_over_gap(proxy_rel6(seq, init), gap)}
     est["zero"] = np.zeros_like(est["proxy"])       # zero motion: identity relative pose [t = 0, so3 log = 0]
     gt = groundtruth_rel6(seq)
     if gt is not None:
         est["groundtruth"] = compose_over_gap(gt, gap)
     w = window
     if w is None:
-        w = int((ckpt.get("train_config") or {}).get("window", 5))
+        from ldyno.model.checkpoint import load_checkpoint
+        w = int((load_checkpoint(checkpoint).get("train_config") or {}).get("window", 5))
     n = len(frames) - gap
     starts = list(range(0, n, w - 1))
     result: dict[str, Any] = {"dataset": seq.dataset, "sequence": seq.name, "checkpoint": str(checkpoint),

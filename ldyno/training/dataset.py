@@ -17,7 +17,7 @@ from ldyno.data.sequence import Sequence
 from ldyno.errors import InputError
 from ldyno.training.config import AugmentConfig, TrainConfig
 from ldyno.training.consistency import cell_counts, cell_targets
-from ldyno.training.geometry import T_from_rel6, compose_over_gap, rel6_from_T
+from ldyno.training.geometry import T_from_rel6, rel6_from_T
 from ldyno.training.targets import groundtruth_rel6, proxy_rel6
 
 
@@ -146,7 +146,14 @@ def split_windows(data: list[SequenceData], cfg: TrainConfig) -> tuple[list[tupl
 def _compose_pairs(rel6: np.ndarray, idx: np.ndarray) -> np.ndarray:
     """(F−1, 6) consecutive-pair poses → (len(idx)−1, 6) poses of the pairs (idx[j], idx[j+1]), equally spaced."""
     gap = int(idx[1] - idx[0])
-    return compose_over_gap(rel6[idx[0]:idx[-1]], gap)[::gap].astype(rel6.dtype)
+    steps = rel6[idx[0]:idx[-1]]
+    if gap == 1:
+        return steps
+    T = T_from_rel6(steps.astype(np.float64)).reshape(len(idx) - 1, gap, 4, 4)   # each pair's gap steps
+    acc = T[:, 0]
+    for j in range(1, gap):
+        acc = acc @ T[:, j]
+    return rel6_from_T(acc).astype(rel6.dtype)
 
 
 def make_batch(data: list[SequenceData], windows: list[tuple[int, int]], w: int,
