@@ -506,27 +506,35 @@ class VioSmoother:
                       key=lambda t: (-len(self._tracks[t]), t))
         n_new = 0
         mats: dict[int, np.ndarray] = {}
-        for tid in cand[: 3 * cfg.max_new_landmarks]:     # bounded work per keyframe
-            if n_new >= cfg.max_new_landmarks or len(self._lm) >= cfg.max_landmarks:
+        cand = cand[: 3 * cfg.max_new_landmarks]          # bounded work per keyframe
+        while cand:
+            # the next candidates in order, as many as may still become landmarks: the same ones, with the same
+            # results, as trying them one by one until the caps are reached (triangulated together: one batch)
+            need = min(cfg.max_new_landmarks - n_new, cfg.max_landmarks - len(self._lm))
+            if need <= 0:
                 break
-            tr = self._tracks[tid]
-            for i, _ in tr:
-                if i not in mats:
-                    mats[i] = (cams[i] if i in cams else self._smoother.calculateEstimatePose3(C(i))).matrix()
-            p = self._triangulate([mats[i] for i, _ in tr], [o for _, o in tr])
-            if p is None:
-                continue
-            lm = self._n_lm
-            self._n_lm += 1
-            values.insert(L(lm), p)
-            stamps[L(lm)] = ts
-            for i, o in tr:
-                graph.add(gtsam.GenericProjectionFactorCal3_S2(o, self._pix_noise, C(i), L(lm), self._Kn))
-            self._lm[tid] = (lm, ts, len(tr))
-            del self._tracks[tid]
-            self.landmarks_created += 1
-            n_new += 1
-            added += len(tr)
+            chunk, cand = cand[:need], cand[need:]
+            trs = [self._tracks[tid] for tid in chunk]
+            for tr in trs:
+                for i, _ in tr:
+                    if i not in mats:
+                        mats[i] = (cams[i] if i in cams else self._smoother.calculateEstimatePose3(C(i))).matrix()
+            points = self._triangulate_many([np.array([mats[i] for i, _ in tr]) for tr in trs],
+                                            [np.array([o for _, o in tr], dtype=np.float64) for tr in trs])
+            for tid, tr, p in zip(chunk, trs, points):
+                if p is None:
+                    continue
+                lm = self._n_lm
+                self._n_lm += 1
+                values.insert(L(lm), p)
+                stamps[L(lm)] = ts
+                for i, o in tr:
+                    graph.add(gtsam.GenericProjectionFactorCal3_S2(o, self._pix_noise, C(i), L(lm), self._Kn))
+                self._lm[tid] = (lm, ts, len(tr))
+                del self._tracks[tid]
+                self.landmarks_created += 1
+                n_new += 1
+                added += len(tr)
         for tid in [t for t in self._tracks if t not in live]:
             del self._tracks[tid]              # not seen in this frame: the track ended
         for tid in [t for t in self._lm if t not in live]:
@@ -534,33 +542,49 @@ class VioSmoother:
         self.landmark_factors += added
         return added
 
-    def _triangulate(self, T_world_cam: list, xys: list) -> np.ndarray | None:
-        """Linear (DLT) triangulation of one point seen by camera poses ``T_world_cam`` (4×4) at normalised ``xys``;
-        None unless its rays span ``landmark_min_parallax_deg``, it lies at a sane depth and reprojects well."""
+    def _triangulate_many(self, T_world_cam: list, xys: list) -> list:
+        """Linear (DLT) triangulation of points, the j-th seen by camera poses ``T_world_cam[j]`` ((n_j,4,4)) at
+        normalised ``xys[j]`` ((n_j,2)); per point its position (3,), or None unless its first and last rays differ
+        by ``landmark_min_parallax_deg``, it lies at a sane depth in every view and reprojects well. Points with
+        the same number of views are solved as one batch (the same LAPACK call per point as one at a time)."""
         cfg = self.config
-        T = np.asarray(T_world_cam)                       # (n,4,4)
-        xy = np.asarray(xys, dtype=np.float64)            # (n,2)
-        R, c = T[:, :3, :3], T[:, :3, 3]
-        xh = np.c_[xy, np.ones(len(xy))]
-        r0, r1 = R[0] @ xh[0], R[-1] @ xh[-1]
-        cosang = r0 @ r1 / (np.linalg.norm(r0) * np.linalg.norm(r1))
-        if cosang > np.cos(np.radians(cfg.landmark_min_parallax_deg)):
-            return None
-        Rt = np.transpose(R, (0, 2, 1))                   # R_cam_world
-        P = np.concatenate([Rt, -(Rt @ c[:, :, None])], axis=2)   # (n,3,4) = [R_cw | t_cw]
-        A = np.concatenate([xy[:, :1] * P[:, 2] - P[:, 0], xy[:, 1:] * P[:, 2] - P[:, 1]])
-        X_h = np.linalg.svd(A)[2][-1]
-        if abs(X_h[3]) < 1e-12:
-            return None
-        p = X_h[:3] / X_h[3]
-        pc = np.einsum("nij,nj->ni", Rt, p[None] - c)
+        out: list = [None] * len(xys)
+        by_n: dict[int, list[int]] = {}
+        for j, xy in enumerate(xys):
+            by_n.setdefault(len(xy), []).append(j)
+        cos_min = np.cos(np.radians(cfg.landmark_min_parallax_deg))
         lo, hi = cfg.landmark_depth_m
-        if np.any(pc[:, 2] < lo) or np.any(pc[:, 2] > hi):
-            return None
-        err = np.hypot(*(pc[:, :2] / pc[:, 2:] - xy).T)
-        if np.any(err > cfg.landmark_max_reproj_px / self._focal_px):
-            return None
-        return p
+        max_err = cfg.landmark_max_reproj_px / self._focal_px
+        for n, js in by_n.items():
+            T = np.stack([T_world_cam[j] for j in js])             # (m,n,4,4)
+            xy = np.stack([xys[j] for j in js])                    # (m,n,2)
+            R, c = T[:, :, :3, :3], T[:, :, :3, 3]
+            xh = np.concatenate([xy, np.ones((len(js), n, 1))], axis=2)
+            r0 = np.einsum("mij,mj->mi", R[:, 0], xh[:, 0])
+            r1 = np.einsum("mij,mj->mi", R[:, -1], xh[:, -1])
+            cosang = np.einsum("mi,mi->m", r0, r1) / (np.linalg.norm(r0, axis=1) * np.linalg.norm(r1, axis=1))
+            ok = cosang <= cos_min
+            if not ok.any():
+                continue
+            js = [j for j, o in zip(js, ok) if o]
+            R, c, xy = R[ok], c[ok], xy[ok]
+            Rt = np.transpose(R, (0, 1, 3, 2))                     # R_cam_world
+            P = np.concatenate([Rt, -(Rt @ c[..., None])], axis=3)  # (m,n,3,4) = [R_cw | t_cw]
+            A = np.concatenate([xy[..., :1] * P[:, :, 2] - P[:, :, 0], xy[..., 1:] * P[:, :, 2] - P[:, :, 1]],
+                               axis=1)                             # (m,2n,4)
+            X_h = np.linalg.svd(A)[2][:, -1]                       # (m,4)
+            for j, R_cw, cj, xyj, xh_j in zip(js, Rt, c, xy, X_h):
+                if abs(xh_j[3]) < 1e-12:
+                    continue
+                p = xh_j[:3] / xh_j[3]
+                pc = np.einsum("nij,nj->ni", R_cw, p[None] - cj)
+                if np.any(pc[:, 2] < lo) or np.any(pc[:, 2] > hi):
+                    continue
+                err = np.hypot(*(pc[:, :2] / pc[:, 2:] - xyj).T)
+                if np.any(err > max_err):
+                    continue
+                out[j] = p
+        return out
 
     def _new_smoother(self):
         if self.config.smoother == "fixed_lag":

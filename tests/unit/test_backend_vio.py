@@ -107,3 +107,35 @@ def test_imu_noise_and_walk_scales_multiply_the_data_densities():
     assert n.accel_random_walk == pytest.approx(0.5 * NOISE.accel_random_walk, rel=1e-12)
     with pytest.raises(BackendError, match="window_prior"):
         VioConfig(window_prior="full")
+
+
+def test_batched_triangulation_recovers_known_points_and_rejects_bad_ones():
+    """Noise-free views of known points, grouped 3 and 5 views at a time: recovered to 1e-9 m; a point whose rays
+    span under landmark_min_parallax_deg, one beyond landmark_depth_m and one with a 5 px wrong view: None."""
+    _, s, _ = _setup(seconds=0.2)
+    s._focal_px = 460.0
+    rng = np.random.default_rng(3)
+    T_wc = [np.eye(4) for _ in range(5)]
+    for i, T in enumerate(T_wc):
+        T[:3, :3] = so3_exp([0.0, 0.02 * i, 0.01 * i])
+        T[:3, 3] = [0.15 * i, 0.02 * i, 0.0]
+
+    def views(p, cams):
+        pc = np.array([np.linalg.inv(T)[:3, :3] @ p + np.linalg.inv(T)[:3, 3] for T in cams])
+        return pc[:, :2] / pc[:, 2:]
+
+    pts = [np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(3, 6)]) for _ in range(6)]
+    cams = [T_wc[:3] if j % 2 else T_wc for j in range(6)]                   # 3 and 5 views
+    xys = [views(p, c) for p, c in zip(pts, cams)]
+    close = [np.eye(4), np.eye(4), np.eye(4)]
+    for i, T in enumerate(close):
+        T[:3, 3] = [0.005 * i, 0.0, 0.0]
+    far = np.array([0.0, 0.0, 60.0])
+    wrong = views(pts[0], T_wc)
+    wrong[2] += [5.0 / 460.0, 0.0]
+    out = s._triangulate_many([np.array(c) for c in cams] + [np.array(close), np.array(T_wc), np.array(T_wc)],
+                              xys + [views(pts[1], close), views(far, T_wc), wrong])
+    for p, q in zip(pts, out[:6]):
+        assert q is not None and np.linalg.norm(q - p) < 1e-9
+    assert out[6] is None and out[7] is None and out[8] is None
+
