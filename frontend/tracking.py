@@ -10,14 +10,16 @@ one included — and are then followed by KLT, as VINS-Mono, Kimera-VIO and Open
 Per frame (:meth:`KltTracker.step`): live tracks are followed forward and back (a track whose point does not come
 back within ``fb_max_px`` ends); the survivors must be RANSAC inliers of one fundamental matrix (``ransac_px``, on
 undistorted points: moving objects and slips end there); tracks that leave the image end (and those that leave the
-keep mask for ``mask_end_frames`` frames in a row, when that is > 0); then new tracks start at the strongest keypoints — the detector's, inside the
-keep mask — no closer than ``min_distance_px`` to a live one, up to ``max_tracks``.
+keep mask for ``mask_end_frames`` frames in a row, when that is > 0); then new tracks start at the strongest seeds,
+no closer than ``min_distance_px`` to a live one, up to ``max_tracks``. The seeds (``seed_corners``) are the
+detector's keypoints on the full image and Shi–Tomasi corners inside a keep mask (as VINS-Mono seeds its tracks):
+inside half the image, the detector's proportional budget leaves fewer and weaker keypoints to start tracks at.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Callable, Literal, Optional, Union
 
 import cv2
 import numpy as np
@@ -53,10 +55,19 @@ class KltConfig:
                                      #   replays 200/201/202, ATE m: 0 → 0.095/0.093/0.084, 5 → 0.090/0.126/0.100,
                                      #   1 → 0.144 on 200 (the kept cells change from frame to frame)
 
-    seed_corners: bool = False       # new tracks start at Shi–Tomasi corners inside the keep mask (as VINS-Mono's)
-                                     #   instead of at the detector's keypoints
+    seed_corners: Union[Literal["masked", "always", "never"], bool] = "masked"
+                                     # where new tracks start: "masked": at Shi–Tomasi corners inside a keep mask (as
+                                     #   VINS-Mono's), at the detector's keypoints without one; "always" / "never":
+                                     #   corners / keypoints in both cases (true / false read as always / never).
+                                     #   Validation replays 200/201/202, ATE m: corners 0.086/0.088/0.066 vs
+                                     #   keypoints 0.095/0.093/0.084 with the learned mask; keypoints 0.116/0.091/
+                                     #   0.074 vs corners 0.127/0.089/0.082 on the full image
 
     def __post_init__(self) -> None:
+        if isinstance(self.seed_corners, bool):
+            object.__setattr__(self, "seed_corners", "always" if self.seed_corners else "never")
+        if self.seed_corners not in ("masked", "always", "never"):
+            raise FrontendError(f"KltConfig.seed_corners must be masked, always or never, got {self.seed_corners!r}")
         if self.max_tracks < 1 or self.window_px < 3 or self.levels < 0 or self.mask_end_frames < 0:
             raise FrontendError("KltConfig: max_tracks >= 1, window_px >= 3, levels >= 0 and mask_end_frames >= 0 "
                                 "are required")
@@ -100,7 +111,8 @@ class KltTracker:
                 keep &= out < n_end
             ids, pts, out = ids[keep], pts[keep], out[keep]
         seeds = np.asarray(keypoints_px, np.float32).reshape(-1, 2)
-        if self.config.seed_corners and len(ids) < self.config.max_tracks:
+        corners = self.config.seed_corners == "always" or (self.config.seed_corners == "masked" and mask is not None)
+        if corners and len(ids) < self.config.max_tracks:
             seeds = shi_tomasi_corners(img, mask, 2 * self.config.max_tracks, self.config.min_distance_px)
         ids, pts = self._seed(ids, pts, seeds, (h, w))
         out = np.concatenate([out, np.zeros(len(ids) - len(out), np.int32)])    # new tracks start inside the mask

@@ -46,7 +46,7 @@ def test_tracks_follow_a_subpixel_shift_and_keep_their_ids():
 
 def test_the_mask_ends_tracks_and_spacing_and_cap_hold():
     img0 = _texture(1)
-    t = KltTracker(KltConfig(max_tracks=20, min_distance_px=40, mask_end_frames=1), _undistort, F)
+    t = KltTracker(KltConfig(max_tracks=20, min_distance_px=40, mask_end_frames=1, seed_corners="never"), _undistort, F)
     ids, p = t.step(img0, _grid(20))
     assert len(ids) == 20                                            # the cap
     d = np.linalg.norm(p[:, None] - p[None], axis=2) + np.eye(len(p)) * 1e9
@@ -56,7 +56,7 @@ def test_the_mask_ends_tracks_and_spacing_and_cap_hold():
     ids2, p2 = t.step(_shift(img0, 1.0, 0.0), np.zeros((0, 2), np.float32), mask)
     left = p[:, 0] + 1.0 < 159
     assert set(ids2.tolist()) == set(ids[left].tolist()) and np.all(p2[:, 0] < 160)
-    t2 = KltTracker(KltConfig(max_tracks=20, min_distance_px=40, mask_end_frames=0), _undistort, F)
+    t2 = KltTracker(KltConfig(max_tracks=20, min_distance_px=40, mask_end_frames=0, seed_corners="never"), _undistort, F)
     ids3, _ = t2.step(img0, _grid(20))
     ids4, _ = t2.step(_shift(img0, 1.0, 0.0), np.zeros((0, 2), np.float32), mask)
     assert len(ids4) >= 0.9 * len(ids3)                              # the mask only seeds: tracks live on
@@ -67,7 +67,7 @@ def test_a_track_ends_after_mask_end_frames_outside_the_mask_in_a_row():
     left = np.zeros(img0.shape, bool)
     left[:, :160] = True
     none = np.zeros((0, 2), np.float32)
-    t = KltTracker(KltConfig(max_tracks=20, min_distance_px=40, mask_end_frames=3), _undistort, F)
+    t = KltTracker(KltConfig(max_tracks=20, min_distance_px=40, mask_end_frames=3, seed_corners="never"), _undistort, F)
     ids0, p0 = t.step(img0, _grid(20))
     full = np.ones(img0.shape, bool)
     # outside twice, back inside (the count resets), outside twice again: every track lives on
@@ -104,5 +104,21 @@ def test_seed_corners_starts_tracks_at_corners_inside_the_mask_only():
     assert len(ids) == 40 and np.all(p[:, 0] >= 160)
     d = np.linalg.norm(p[:, None] - p[None], axis=2) + np.eye(len(p)) * 1e9
     assert d.min() >= 15 - 1e-6
-    t2 = KltTracker(KltConfig(max_tracks=40, min_distance_px=15), _undistort, F)
-    assert len(t2.step(img0, np.zeros((0, 2), np.float32), mask)[0]) == 0   # default: the detector's keypoints only
+    t2 = KltTracker(KltConfig(max_tracks=40, min_distance_px=15, seed_corners="never"), _undistort, F)
+    assert len(t2.step(img0, np.zeros((0, 2), np.float32), mask)[0]) == 0   # never: the detector's keypoints only
+
+
+def test_seed_corners_masked_uses_corners_only_under_a_keep_mask():
+    img0 = _texture(4)
+    mask = np.zeros(img0.shape, bool)
+    mask[:, 160:] = True
+    kp = np.array([[50.0, 60.0], [200.0, 100.0]], np.float32)
+    cfg = KltConfig(max_tracks=40, min_distance_px=15)
+    assert cfg.seed_corners == "masked"
+    ids, p = KltTracker(cfg, _undistort, F).step(img0, kp, mask)            # a mask: corners inside it
+    assert len(ids) == 40 and np.all(p[:, 0] >= 160)
+    ids, p = KltTracker(cfg, _undistort, F).step(img0, kp, None)            # no mask: the keypoints
+    assert len(ids) == 2 and np.allclose(np.sort(p[:, 0]), [50.0, 200.0])
+    assert KltConfig(seed_corners=True).seed_corners == "always" and KltConfig(seed_corners=False).seed_corners == "never"
+    with pytest.raises(FrontendError, match="seed_corners"):
+        KltConfig(seed_corners="sometimes")
