@@ -63,7 +63,17 @@ class KltConfig:
                                      #   keypoints 0.095/0.093/0.084 with the learned mask; keypoints 0.116/0.091/
                                      #   0.074 vs corners 0.127/0.089/0.082 on the full image
 
+    max_seed_stretch: float = 2.0    # new tracks start only where the undistortion maps one pixel to at most this
+                                     #   many pixels at the focal length (largest singular value of its Jacobian × f):
+                                     #   the normalised-plane thresholds and the landmarks' 1 px sigma are then off by
+                                     #   at most 2×. EuRoC's radtan cam0 reaches 1.96 in its corners (no effect); a
+                                     #   fisheye's rim 6–10, where corner-seeded tracks were gated out (3 s fisheye
+                                     #   test sequence, learned mask: 52 of 60 frames without a visual factor at no
+                                     #   limit or 3, 25 at 2.5 or 2; ATE 0.20 / 0.11 / 0.07 m)
+
     def __post_init__(self) -> None:
+        if not self.max_seed_stretch >= 1.0:
+            raise FrontendError(f"KltConfig.max_seed_stretch must be >= 1, got {self.max_seed_stretch}")
         if isinstance(self.seed_corners, bool):
             object.__setattr__(self, "seed_corners", "always" if self.seed_corners else "never")
         if self.seed_corners not in ("masked", "always", "never"):
@@ -119,6 +129,21 @@ class KltTracker:
         self._prev, self._ids, self._pts, self._out = img, ids, pts, out
         return ids.copy(), pts.astype(np.float64)
 
+    def stretch(self, pts_px: np.ndarray) -> np.ndarray:
+        """(K,) how many pixels at the focal length one image pixel at ``pts_px`` (K,2) spans after undistortion: the
+        largest singular value of the undistortion's Jacobian (half-pixel differences) × focal (NaN → inf)."""
+        p = np.asarray(pts_px, np.float64).reshape(-1, 2)
+        if len(p) == 0:
+            return np.zeros(0)
+        n = self._undistort(np.concatenate([p, p + [0.5, 0.0], p + [0.0, 0.5]]))
+        n0, nx, ny = n[: len(p)], n[len(p): 2 * len(p)], n[2 * len(p):]
+        J = np.stack([nx - n0, ny - n0], axis=2) * (2.0 * self._focal)      # (K,2,2)
+        ok = np.all(np.isfinite(J), axis=(1, 2))
+        s = np.full(len(p), np.inf)
+        if ok.any():
+            s[ok] = np.linalg.svd(J[ok], compute_uv=False)[:, 0]
+        return s
+
     def _inside(self, pts: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
         """bool (K,): the point is at least ``border_px`` inside the image."""
         b = self.config.border_px
@@ -152,6 +177,7 @@ class KltTracker:
             return ids, pts
         h, w = hw
         kp = kp[self._inside(kp, hw)]
+        kp = kp[self.stretch(kp) <= cfg.max_seed_stretch]
         occupied = np.zeros((h, w), np.uint8)
         r = max(int(round(cfg.min_distance_px)), 1)
         for x, y in pts:

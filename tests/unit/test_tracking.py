@@ -122,3 +122,33 @@ def test_seed_corners_masked_uses_corners_only_under_a_keep_mask():
     assert KltConfig(seed_corners=True).seed_corners == "always" and KltConfig(seed_corners=False).seed_corners == "never"
     with pytest.raises(FrontendError, match="seed_corners"):
         KltConfig(seed_corners="sometimes")
+
+
+def test_no_track_starts_where_the_undistortion_stretches_pixels_past_the_limit():
+    """An equidistant-like lens (r_px = f·θ, so one rim pixel spans sec²θ pixels of the normalised plane): stretch
+    1 at the centre, 1/cos²(60°) = 4 at θ = 60°. With a limit of 3 (cos²θ = 1/3: θ = 54.7°, r = 430 px at
+    f = 450 px) no track starts beyond that radius; with 10 they do; the default 2 stops at θ = 45° (r = 353 px)."""
+    c = np.array([160.0, 120.0])
+
+    def fish(px):
+        d = np.asarray(px, float) - c
+        r = np.linalg.norm(d, axis=1, keepdims=True)
+        theta = r / F
+        return np.where(r > 0, d / np.maximum(r, 1e-12) * np.tan(theta), 0.0)
+
+    t = KltTracker(KltConfig(max_tracks=50, min_distance_px=1, seed_corners="never", max_seed_stretch=3), fish, F)
+    pts = c + np.array([[0, 0], [100, 0], [400, 0], [0, 425], [0, 440], [500, 0]], float)
+    s = t.stretch(pts)
+    theta = np.array([0, 100, 400, 425, 440, 500]) / F
+    np.testing.assert_allclose(s, 1 / np.cos(theta) ** 2, rtol=0.02)
+    assert t._inside(pts, (2000, 2000)).all()
+    ids, p = t._seed(np.zeros(0, np.int64), np.zeros((0, 2), np.float32), pts.astype(np.float32), (2000, 2000))
+    np.testing.assert_allclose(p, pts[:4])                              # r = 440 and 500 px (stretch 3.2, 5.2) left out
+    t10 = KltTracker(KltConfig(max_tracks=50, min_distance_px=1, seed_corners="never", max_seed_stretch=10), fish, F)
+    assert len(t10._seed(np.zeros(0, np.int64), np.zeros((0, 2), np.float32), pts.astype(np.float32), (2000, 2000))[0]) == 6
+    t2 = KltTracker(KltConfig(max_tracks=50, min_distance_px=1, seed_corners="never"), fish, F)
+    assert KltConfig().max_seed_stretch == 2.0
+    np.testing.assert_allclose(t2._seed(np.zeros(0, np.int64), np.zeros((0, 2), np.float32), pts.astype(np.float32),
+                                        (2000, 2000))[1], pts[:2])              # r = 400 px: stretch 2.5, left out
+    with pytest.raises(FrontendError, match="max_seed_stretch"):
+        KltConfig(max_seed_stretch=0.5)
