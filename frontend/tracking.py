@@ -4,14 +4,15 @@ Why not the detector's matches: a descriptor match puts a point where the detect
 keypoint found on pyramid level L is quantised to ~1.2^L px. Measured on a replay render (``synth --replay``, 40
 pairs, ORB, true correspondences from depth + pose): matched ORB keypoints are off their true position by 0.78 px
 (median; 1.78 px at p90), KLT moving the same points by 0.055 px (0.12 px at p90). Landmark reprojection factors
-with a 1 px sigma need the latter. So tracks start at the detector's keypoints — inside the keep mask, the learned
-one included — and are then followed by KLT, as VINS-Mono, Kimera-VIO and OpenVINS do.
+with a 1 px sigma need the latter. So tracks start inside the keep mask, the learned one included, and are then
+followed by KLT, as VINS-Mono, Kimera-VIO and OpenVINS do.
 
 Per frame (:meth:`KltTracker.step`): live tracks are followed forward and back (a track whose point does not come
 back within ``fb_max_px`` ends); the survivors must be RANSAC inliers of one fundamental matrix (``ransac_px``, on
 undistorted points: moving objects and slips end there); tracks that leave the image end (and those that leave the
 keep mask for ``mask_end_frames`` frames in a row, when that is > 0); then new tracks start at the strongest seeds,
-no closer than ``min_distance_px`` to a live one, up to ``max_tracks``. The seeds (``seed_corners``) are the
+no closer than ``min_distance_px`` to a live one and not where the lens stretches a pixel more than
+``max_seed_stretch``, up to ``max_tracks``. The seeds (``seed_corners``) are the
 detector's keypoints on the full image and Shi–Tomasi corners inside a keep mask (as VINS-Mono seeds its tracks):
 inside half the image, the detector's proportional budget leaves fewer and weaker keypoints to start tracks at.
 """
@@ -59,9 +60,10 @@ class KltConfig:
                                      # where new tracks start: "masked": at Shi–Tomasi corners inside a keep mask (as
                                      #   VINS-Mono's), at the detector's keypoints without one; "always" / "never":
                                      #   corners / keypoints in both cases (true / false read as always / never).
-                                     #   Validation replays 200/201/202, ATE m: corners 0.086/0.088/0.066 vs
-                                     #   keypoints 0.095/0.093/0.084 with the learned mask; keypoints 0.116/0.091/
-                                     #   0.074 vs corners 0.127/0.089/0.082 on the full image
+                                     #   Validation replays 200-204, ATE m: corners 0.086/0.088/0.066/0.086/0.089
+                                     #   vs keypoints 0.095/0.093/0.084/0.114/0.106 with the learned mask;
+                                     #   keypoints 0.116/0.091/0.074 vs corners 0.127/0.089/0.082 on the full image
+                                     #   (200-202)
 
     max_seed_stretch: float = 2.0    # new tracks start only where the undistortion maps one pixel to at most this
                                      #   many pixels at the focal length (largest singular value of its Jacobian × f):
