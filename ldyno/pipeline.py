@@ -558,6 +558,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
             "smoother_resets": int(vio.resets), "smoother_refactorizations": int(vio.refactorizations),
             "zero_velocity_updates": int(vio.zupts),
             "backend_ms_p99": float(np.percentile(fm, 99)) if len(fm) else None,
+            "backend_ms_max": float(fm.max()) if len(fm) else None,   # the worst frame (a window restart, mostly)
             "landmarks": int(vio.landmarks_created), "landmark_factors": int(vio.landmark_factors),
         }
     else:
@@ -903,7 +904,8 @@ SUMMARY_ROWS = (
     ("rot err median (deg)", "rot_err_median_deg", "{:.3f}"), ("reproj error (px)", "reproj_error_px", "{:.2f}"),
     ("search space", "search_space_ratio", "{:.3f}"), ("frontend ms/frame", "frontend_ms_per_frame", "{:.1f}"),
     ("attention ms/frame", "attention_ms_per_frame", "{:.1f}"), ("backend ms/frame", "backend_ms_per_frame", "{:.1f}"),
-    ("backend ms p99", "backend_ms_p99", "{:.1f}"), ("visual factors", "visual_factors", "{:d}"),
+    ("backend ms p99", "backend_ms_p99", "{:.1f}"), ("backend ms max", "backend_ms_max", "{:.0f}"),
+    ("visual factors", "visual_factors", "{:d}"),
     ("tracking failures", "tracking_failures", "{:d}"), ("smoother resets", "smoother_resets", "{:d}"),
     ("QR re-solves", "smoother_refactorizations", "{:d}"), ("zero-velocity updates", "zero_velocity_updates", "{:d}"),
     ("total (s)", "total_s", "{:.1f}"),

@@ -17,7 +17,7 @@ over repeats with sibling ``_min`` / ``_max`` keys:
   process (torch already imported; the checkpoint load is inside the timing);
 * ``e2e_fps_replay`` — the same, once, over a whole replay of a real flight (``--replay DIR``, or ``--replay-from
   SEQ`` to render ``synth --replay SEQ`` into the cache first: 2 895 frames for the shared V1_01), all defaults;
-  with ``backend_ms_p99_replay``, ``ate_rmse_m_replay`` and the backend median / p99 over the first and the last
+  with ``backend_ms_p99_replay``, ``backend_ms_max_replay``, ``ate_rmse_m_replay`` and the backend median / p99 over the first and the last
   500 frames (``backend_ms_first500`` …: the cost must not grow with the sequence);
 * ``backend_ms`` — the VIO's per-frame time (``backend_ms_per_frame`` of those runs, default smoother),
   and ``backend_ms_fixed_lag`` from a run with the fixed-lag smoother at ``lag_s`` = 2 s;
@@ -332,7 +332,7 @@ def bench_e2e_replay(cfg: PerfConfig, path: Path, checkpoint: Path) -> dict:
     ms = np.asarray([f.backend_ms for f in res.frames], np.float64)
     out = {"e2e_fps_replay": fps, "e2e_replay_frames": rec["frames"], "e2e_replay_s": rec["frames"] / fps,
            "replay": str(path), "backend_ms_replay": float(np.median(ms)),
-           "backend_ms_p99_replay": float(np.percentile(ms, 99)),
+           "backend_ms_p99_replay": float(np.percentile(ms, 99)), "backend_ms_max_replay": float(ms.max()),
            "smoother_resets_replay": rec.get("smoother_resets"),
            "ate_rmse_m_replay": trajectory_scores(res).get("ate_rmse_m")}
     for name, part in (("first500", ms[:500]), ("last500", ms[-500:])):
@@ -464,7 +464,7 @@ def measure(cfg: PerfConfig) -> dict[str, Any]:
         if replay is not None:
             result.update(_timed("e2e_replay", lambda: bench_e2e_replay(cfg, replay, ckpt), sections))
         else:
-            result.update(e2e_fps_replay=None, backend_ms_p99_replay=None)
+            result.update(e2e_fps_replay=None, backend_ms_p99_replay=None, backend_ms_max_replay=None)
             result["notes"].append("no --replay / --replay-from: replay figures are null")
         result["backend_source"] = ("euroc" if euroc is not None else "synthetic") + " e2e runs, default smoother"
         result.update(_timed("train", lambda: bench_train(cfg, syn), sections))
@@ -489,7 +489,8 @@ def table(r: dict[str, Any]) -> str:
              f"render_fps            {f(r['render_fps'])}",
              f"attention ms 1 thread {f(r['attention_ms_1thread'])}   all threads {f(r['attention_ms_all_threads'])}",
              f"e2e fps synthetic     {f(r['e2e_fps_synthetic'])}   euroc {f(r['e2e_fps_euroc'])}",
-             f"e2e fps replay        {f(r.get('e2e_fps_replay'))}   backend p99 ms {f(r.get('backend_ms_p99_replay'))}",
+             f"e2e fps replay        {f(r.get('e2e_fps_replay'))}   backend p99 ms {f(r.get('backend_ms_p99_replay'))}"
+             f"   max {f(r.get('backend_ms_max_replay'))}",
              f"backend ms/frame      {f(r['backend_ms'], '{:.2f}')}",
              f"train samples/s       {f(r['train_samples_per_s'])}",
              f"peak RSS MB run       {f(r['peak_rss_mb_run'], '{:.0f}')}   train {f(r['peak_rss_mb_train'], '{:.0f}')}",

@@ -83,6 +83,7 @@ def test_vio_tracks_the_replayed_takeoff_without_groundtruth(replay: Path, tmp_p
     print("replay 12 s: vio", rec["ate_rmse_m"], "imu", imu["ate_rmse_m"], rec["frames_without_visual_factor"])
     assert rec["init"] == "still" and imu["init"] == "still"
     assert rec["smoother_resets"] == 0
+    assert 0 < rec["backend_ms_p99"] <= rec["backend_ms_max"]
     assert rec["frames"] == 241 and len((tmp_path / "vio/trajectory.tum").read_text().splitlines()) == 242
     assert rec["ate_rmse_m"] < 0.10 and imu["ate_rmse_m"] > 1.0
     assert rec["visual_factors"] > 50          # of ~140 frames after the 5 s still start (checkpoint of issue 11: 65)

@@ -82,7 +82,7 @@ def test_e2e_replay_reports_fps_p99_and_the_first_and_last_frames(euroc_micro, t
     r = bench_e2e_replay(PerfConfig(replay=str(path)), path, ckpt)
     assert r["e2e_replay_frames"] == 41
     assert abs(r["e2e_fps_replay"] - 41 / r["e2e_replay_s"]) < 1e-9
-    assert 0 < r["backend_ms_replay"] <= r["backend_ms_p99_replay"]
+    assert 0 < r["backend_ms_replay"] <= r["backend_ms_p99_replay"] <= r["backend_ms_max_replay"]
     assert r["backend_ms_first500"] == r["backend_ms_last500"]          # fewer than 500 frames: the same ones
     assert r["smoother_resets_replay"] == 0
     assert 0 < r["ate_rmse_m_replay"] < 0.05                            # the still start: millimetres
