@@ -17,7 +17,7 @@ from ldyno.data.sequence import Sequence
 from ldyno.errors import InputError
 from ldyno.training.config import AugmentConfig, TrainConfig
 from ldyno.training.consistency import cell_counts, cell_targets
-from ldyno.training.geometry import T_from_rel6, rel6_from_T
+from ldyno.training.geometry import T_from_rel6, compose_over_gap, rel6_from_T
 from ldyno.training.targets import groundtruth_rel6, proxy_rel6
 
 
@@ -149,11 +149,7 @@ def _compose_pairs(rel6: np.ndarray, idx: np.ndarray) -> np.ndarray:
     steps = rel6[idx[0]:idx[-1]]
     if gap == 1:
         return steps
-    T = T_from_rel6(steps.astype(np.float64)).reshape(len(idx) - 1, gap, 4, 4)   # each pair's gap steps
-    acc = T[:, 0]
-    for j in range(1, gap):
-        acc = acc @ T[:, j]
-    return rel6_from_T(acc).astype(rel6.dtype)
+    return compose_over_gap(steps, gap, step=gap).astype(rel6.dtype)
 
 
 def make_batch(data: list[SequenceData], windows: list[tuple[int, int]], w: int,

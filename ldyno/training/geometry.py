@@ -53,13 +53,15 @@ def pose_errors(pred6: np.ndarray, ref6: np.ndarray) -> tuple[np.ndarray, np.nda
     return t_err, r_err
 
 
-def compose_over_gap(rel6: np.ndarray, gap: int) -> np.ndarray:
-    """(F−1, 6) poses of consecutive pairs → (F−gap, 6) poses of the pairs (k, k+gap) (``gap`` steps composed)."""
+def compose_over_gap(rel6: np.ndarray, gap: int, step: int = 1) -> np.ndarray:
+    """(F−1, 6) poses of consecutive pairs → poses of the pairs (k, k+gap) for k = 0, step, 2·step, … (``gap``
+    steps composed, left to right): (F−gap, 6) with ``step`` 1, the non-overlapping pairs with ``step == gap``."""
     rel6 = np.asarray(rel6, dtype=np.float64)
-    if gap == 1:
+    if gap == 1 and step == 1:
         return rel6
     T = T_from_rel6(rel6)
-    acc = T[: len(T) - gap + 1].copy()
+    starts = np.arange(0, len(T) - gap + 1, step)
+    acc = T[starts]
     for j in range(1, gap):
-        acc = acc @ T[j: len(T) - gap + 1 + j]
+        acc = acc @ T[starts + j]
     return rel6_from_T(acc)
