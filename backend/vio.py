@@ -46,6 +46,7 @@ Use::
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import logging
 import time
@@ -414,7 +415,7 @@ class VioSmoother:
 
     def _state_index(self, t_ns: int) -> int | None:
         """State number of the frame at ``t_ns`` if it is still in the smoother, else None."""
-        i = int(np.searchsorted(self._t, t_ns))
+        i = bisect.bisect_left(self._t, t_ns)     # O(log n) on the list (np.searchsorted would copy it: O(n))
         if i < len(self._t) and self._t[i] == t_ns and i >= self._oldest and i not in self._done:
             return i
         log.debug("two-view reference frame %d is not (or no longer) a state of the smoother", t_ns)
@@ -479,20 +480,37 @@ class VioSmoother:
         cams: dict[int, gtsam.Pose3] = {k: cam_k}
         added = 0
         live = set()
-        for tid, xy in zip(np.asarray(obs.track_id).tolist(), np.asarray(obs.xy_norm, float)):
+        tids = np.asarray(obs.track_id).tolist()
+        xys = np.asarray(obs.xy_norm, float).reshape(-1, 2)
+        on_lm = []                             # observations of live landmarks (index into tids)
+        for j, tid in enumerate(tids):
             live.add(tid)
             if tid in self._lm and self._lm[tid][2] >= cfg.landmark_max_obs:
                 del self._lm[tid]              # long enough: the track goes on as a new landmark (bounded cliques)
             if tid in self._lm:
-                lm, _, n_obs = self._lm[tid]
+                on_lm.append(j)
+        keep = set()                           # ... of those, the ones that reproject within the gate
+        if on_lm:
+            pts = []
+            for j in on_lm:
+                lm = self._lm[tids[j]][0]
                 p = self._lm_point.get(lm)
                 if p is None:
                     p = self._lm_point[lm] = self._smoother.calculateEstimatePoint3(L(lm))
-                pc = cam_k.transformTo(p)
-                if pc[2] <= 0 or np.hypot(*(pc[:2] / pc[2] - xy)) > gate:
+                pts.append(p)
+            pc = (np.asarray(pts) - cam_k.translation()) @ cam_k.rotation().matrix()   # rows R_wc^T (p − t_wc)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                err = np.hypot(pc[:, 0] / pc[:, 2] - xys[on_lm, 0], pc[:, 1] / pc[:, 2] - xys[on_lm, 1])
+            keep = {j for j, ok in zip(on_lm, (pc[:, 2] > 0) & ~(err > gate)) if ok}
+        on_lm = set(on_lm)
+        for j, tid in enumerate(tids):
+            xy = xys[j]
+            if j in on_lm:
+                if j not in keep:
                     del self._lm[tid]          # lost: a new landmark may start from here
                     self._tracks[tid] = [(k, xy)]
                     continue
+                lm, _, n_obs = self._lm[tid]
                 graph.add(gtsam.GenericProjectionFactorCal3_S2(xy, self._pix_noise, C(k), L(lm), self._Kn))
                 self._lm[tid] = (lm, ts, n_obs + 1)
                 stamps[L(lm)] = ts
@@ -573,17 +591,15 @@ class VioSmoother:
             A = np.concatenate([xy[..., :1] * P[:, :, 2] - P[:, :, 0], xy[..., 1:] * P[:, :, 2] - P[:, :, 1]],
                                axis=1)                             # (m,2n,4)
             X_h = np.linalg.svd(A)[2][:, -1]                       # (m,4)
-            for j, R_cw, cj, xyj, xh_j in zip(js, Rt, c, xy, X_h):
-                if abs(xh_j[3]) < 1e-12:
-                    continue
-                p = xh_j[:3] / xh_j[3]
-                pc = np.einsum("nij,nj->ni", R_cw, p[None] - cj)
-                if np.any(pc[:, 2] < lo) or np.any(pc[:, 2] > hi):
-                    continue
-                err = np.hypot(*(pc[:, :2] / pc[:, 2:] - xyj).T)
-                if np.any(err > max_err):
-                    continue
-                out[j] = p
+            with np.errstate(divide="ignore", invalid="ignore"):
+                p = X_h[:, :3] / X_h[:, 3:]                        # (m,3)
+                pc = np.einsum("mnij,mnj->mni", Rt, p[:, None, :] - c)  # (m,n,3) in every view
+                err = np.hypot(pc[..., 0] / pc[..., 2] - xy[..., 0], pc[..., 1] / pc[..., 2] - xy[..., 1])
+            good = ((np.abs(X_h[:, 3]) >= 1e-12) & ~np.any(pc[..., 2] < lo, axis=1) & ~np.any(pc[..., 2] > hi, axis=1)
+                    & ~np.any(err > max_err, axis=1))
+            for j, pj, g in zip(js, p, good):
+                if g:
+                    out[j] = pj.copy()
         return out
 
     def _new_smoother(self):
