@@ -6,6 +6,7 @@ Conventions (DESIGN.md): time is ``int64`` nanoseconds ``t_ns``; poses are 4×4 
 
 from __future__ import annotations
 
+import functools
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -160,11 +161,12 @@ class ImageStream:
         raw = _read_image(self.dynamic_mask_paths[i], cv2.IMREAD_UNCHANGED, np.uint8, self.width, self.height)
         return raw > 127
 
-    @property
+    # computed once per stream (the frame loop asks every frame: a pass over all paths each time was O(frames²))
+    @functools.cached_property
     def has_depth(self) -> bool:
         return self.depth_paths is not None and all(p is not None for p in self.depth_paths)
 
-    @property
+    @functools.cached_property
     def has_dynamic_mask(self) -> bool:
         return self.dynamic_mask_paths is not None and all(p is not None for p in self.dynamic_mask_paths)
 
