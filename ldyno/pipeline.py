@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -303,8 +304,31 @@ def run_sequence(seq: Sequence, cfg: RunConfig, progress: bool = True, record_fr
     """Estimate a trajectory for ``seq`` as ``cfg`` says; compute every per-frame figure (no files written).
     ``record_frames``: also keep a :class:`FrameRecord` per frame in ``RunResult.frames`` (for the viewer)."""
     cfg = cfg.validate()
-    with _torch_threads(cfg.threads if cfg.mask == "learned" else None):
+    with _torch_threads(cfg.threads if cfg.mask == "learned" else None), _gil_switch_interval(GIL_SWITCH_INTERVAL_S):
         return _run_sequence(seq, cfg, progress, record_frames)
+
+
+# The frame loop runs two threads (attention + detection + tracking ahead, matching + geometry + smoother here).
+# Each releases the GIL inside torch/OpenCV calls and must win it back between them; while the other thread runs
+# Python code, that takes up to the interpreter's switch interval (5 ms by default) per hand-over, and one forward
+# pass of the network hands over dozens of times. Measured here (1 torch thread, the shipped model): 6.6 ms per
+# pair alone, 166 ms beside a pure-Python busy thread at 5 ms, 52.6 ms at 1 ms, 24.3 ms at 0.5 ms.
+GIL_SWITCH_INTERVAL_S = 0.0005
+
+
+class _gil_switch_interval:
+    """``sys.setswitchinterval`` for the duration of a run, restored after it (nothing global outlives the run)."""
+
+    def __init__(self, seconds: float):
+        self.seconds, self.old = seconds, None
+
+    def __enter__(self):
+        self.old = sys.getswitchinterval()
+        sys.setswitchinterval(self.seconds)
+        return self
+
+    def __exit__(self, *exc):
+        sys.setswitchinterval(self.old)
 
 
 class _torch_threads:
