@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
 
+import cv2
 import numpy as np
 
 from backend.imu import NavStateArrays
@@ -304,8 +305,31 @@ def run_sequence(seq: Sequence, cfg: RunConfig, progress: bool = True, record_fr
     """Estimate a trajectory for ``seq`` as ``cfg`` says; compute every per-frame figure (no files written).
     ``record_frames``: also keep a :class:`FrameRecord` per frame in ``RunResult.frames`` (for the viewer)."""
     cfg = cfg.validate()
-    with _torch_threads(cfg.threads if cfg.mask == "learned" else None), _gil_switch_interval(GIL_SWITCH_INTERVAL_S):
+    with _torch_threads(cfg.threads if cfg.mask == "learned" else None), _gil_switch_interval(GIL_SWITCH_INTERVAL_S), \
+            _opencv_threads(OPENCV_THREADS):
         return _run_sequence(seq, cfg, progress, record_frames)
+
+
+# OpenCV's own worker pool during a run. The frame loop already keeps two threads busy (plus the PNG decoder);
+# OpenCV's parallel_for on top of them only oversubscribes a laptop's cores. Measured on the first 800 frames of the
+# V1_01 replay (2 cores): 19.1 / 19.8 frames/s with OpenCV's default pool, 21.3 / 23.3 with none (attention 20 → 12
+# ms per frame, backend p99 17.2 → 15 ms); the results are bit-identical.
+OPENCV_THREADS = 1
+
+
+class _opencv_threads:
+    """``cv2.setNumThreads`` for the duration of a run, restored after it."""
+
+    def __init__(self, n: int):
+        self.n, self.old = n, None
+
+    def __enter__(self):
+        self.old = cv2.getNumThreads()
+        cv2.setNumThreads(self.n)
+        return self
+
+    def __exit__(self, *exc):
+        cv2.setNumThreads(self.old)
 
 
 # The frame loop runs two threads (attention + detection + tracking ahead, matching + geometry + smoother here).

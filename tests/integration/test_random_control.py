@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 
+import cv2
 import numpy as np
 import pytest
 
@@ -47,7 +48,7 @@ def test_random_mask_is_one_draw_per_seed(vo_runs, synth_short):
     # seeded by RunConfig.seed only: another stretch of the sequence with the same seed gets the same draw
     cfg = RunConfig(dataset="synthetic", path=str(synth_short), backend="vo", mask="random", keep_ratio=KEEP, seed=1,
                     first_frame=40, max_frames=6)
-    before = sys.getswitchinterval()
+    before = sys.getswitchinterval(), cv2.getNumThreads()
     other = run_sequence(open_sequence("synthetic", synth_short), cfg, progress=False)
-    assert sys.getswitchinterval() == before          # the run's GIL switch interval does not outlive it
+    assert (sys.getswitchinterval(), cv2.getNumThreads()) == before   # the run's settings do not outlive it
     assert np.array_equal(other.keep_cells[0], cells[1][0])
