@@ -182,11 +182,10 @@ class KltTracker:
         kp = kp[self.stretch(kp) <= cfg.max_seed_stretch]
         occupied = np.zeros((h, w), np.uint8)
         r = max(int(round(cfg.min_distance_px)), 1)
-        for x, y in pts:
-            cv2.circle(occupied, (int(round(x)), int(round(y))), r, 1, -1)
+        for xi, yi in np.rint(pts).astype(np.int64).tolist():     # rint = round(): halves to even
+            cv2.circle(occupied, (xi, yi), r, 1, -1)
         new = []
-        for x, y in kp:
-            xi, yi = int(round(x)), int(round(y))
+        for (x, y), (xi, yi) in zip(kp, np.rint(kp).astype(np.int64).tolist()):
             if occupied[min(yi, h - 1), min(xi, w - 1)]:
                 continue
             new.append((x, y))

@@ -51,7 +51,7 @@ class AttentionScorer:
         self.smoothing = smoothing
         self.source = source
         self._prev: np.ndarray | None = None
-        self._history: deque = deque(maxlen=self.config.pair_gap)   # the last pair_gap frames (score_frame)
+        self._history: deque = deque(maxlen=self.config.pair_gap)   # the last pair_gap (frame, resized frame)s
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: str = "cpu", threads: int | None = None,
@@ -75,9 +75,15 @@ class AttentionScorer:
     def score_frame(self, img: np.ndarray) -> np.ndarray:
         """Attention of the next frame of a sequence, paired with the frame ``pair_gap`` calls before it (the
         oldest one seen so far near the start; the frame itself on the first call). (M, N), sums to 1."""
-        prev = self._history[0] if self._history else img
-        out = self.scores(prev, img)
-        self._history.append(img)
+        self._check(img, "frame")
+        c = self.config
+        small = _resize(img, c.input_width, c.input_height)    # resized once: it is the next pairs' first frame too
+        prev, prev_small = self._history[0] if self._history else (img, small)
+        if prev.shape != img.shape:
+            raise InputError(f"frame is {img.shape[1]}x{img.shape[0]} but the previous frame is "
+                             f"{prev.shape[1]}x{prev.shape[0]}", self.source)
+        out = self._pair_scores(prev_small, small)
+        self._history.append((img, small))
         return out
 
     def _check(self, img: np.ndarray, name: str) -> None:
@@ -99,7 +105,12 @@ class AttentionScorer:
             raise InputError(f"frame is {img.shape[1]}x{img.shape[0]} but the previous frame is "
                              f"{prev_img.shape[1]}x{prev_img.shape[0]}", self.source)
         c = self.config
-        pair = np.stack([_resize(prev_img, c.input_width, c.input_height), _resize(img, c.input_width, c.input_height)])
+        return self._pair_scores(_resize(prev_img, c.input_width, c.input_height),
+                                 _resize(img, c.input_width, c.input_height))
+
+    def _pair_scores(self, prev_small: np.ndarray, small: np.ndarray) -> np.ndarray:
+        """:meth:`scores` of a pair already resized to the model input."""
+        pair = np.stack([prev_small, small])
         x = torch.from_numpy(pair).to(self.device).float().div_(255.0)[:, None]   # (2, 1, H, W)
         old = torch.get_num_threads()
         # switching the thread count is expensive (the OpenMP pool is rebuilt: ~25 ms per call here), so
