@@ -272,10 +272,15 @@ def _epipolar_px(t: np.ndarray, R: np.ndarray, x0h: np.ndarray, x1h: np.ndarray,
     """Sampson distance (px) of x0ᵀ [t]ₓ R x1 = 0 for one (3,) or many (S,3) translations → (K,) or (S,K)."""
     Rx1 = x1h @ R.T                                    # (K,3)
     T = np.atleast_2d(t)                               # (S,3)
-    Ex1 = np.cross(T[:, None, :], Rx1[None, :, :])     # (S,K,3) = [t]ₓ R x1
-    Etx0 = np.cross(x0h[None, :, :], T[:, None, :]) @ R   # (S,K,3) = Rᵀ [t]ₓᵀ x0 = (x0 × t)ᵀ R
-    num = np.sum(x0h[None] * Ex1, axis=2)
-    den = Ex1[..., 0] ** 2 + Ex1[..., 1] ** 2 + Etx0[..., 0] ** 2 + Etx0[..., 1] ** 2
+    # the cross products written out per component, broadcast (S,1) × (K,): the same arithmetic as np.cross on
+    # (S,K,3) copies of the inputs (bit-identical), 2.5× faster at S = 200, K = 300
+    t0, t1, t2 = T[:, 0:1], T[:, 1:2], T[:, 2:3]
+    r0, r1, r2 = Rx1[:, 0], Rx1[:, 1], Rx1[:, 2]
+    e0, e1, e2 = t1 * r2 - t2 * r1, t2 * r0 - t0 * r2, t0 * r1 - t1 * r0       # [t]ₓ R x1, (S,K) each
+    a0, a1, a2 = x0h[:, 0], x0h[:, 1], x0h[:, 2]
+    Etx0 = np.stack([a1 * t2 - a2 * t1, a2 * t0 - a0 * t2, a0 * t1 - a1 * t0], axis=2) @ R   # (x0 × t)ᵀ R
+    num = a0 * e0 + a1 * e1 + a2 * e2
+    den = e0 ** 2 + e1 ** 2 + Etx0[..., 0] ** 2 + Etx0[..., 1] ** 2
     err = np.abs(num) / np.sqrt(den + 1e-30) * focal_px
     return err[0] if np.ndim(t) == 1 else err
 
