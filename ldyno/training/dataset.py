@@ -171,6 +171,24 @@ def make_batch(data: list[SequenceData], windows: list[tuple[int, int]], w: int,
             "cell_weight": stack("cell_weight", False)}
 
 
+def mirror_batch(batch: dict, flip: torch.Tensor) -> dict:
+    """The windows ``flip`` (B,) bool of a :func:`make_batch` batch mirrored left-right: frames and cell labels
+    flipped along the image width, and the pair motions (``proxy``, ``gt``: t, so3 log in the camera frame) mirrored
+    by S = diag(−1, 1, 1): t → S·t, ω → −S·ω (the rotation of the mirror image), i.e. t_x, ω_y and ω_z change sign."""
+    if not bool(flip.any()):
+        return batch
+    sign = torch.tensor([-1.0, 1.0, 1.0, 1.0, -1.0, -1.0])
+    out = dict(batch)
+    for key, val in batch.items():
+        if val is None:
+            continue
+        if key in ("proxy", "gt"):
+            out[key] = torch.where(flip[:, None, None], val * sign.to(val.dtype), val)
+        else:       # frames (B, W, H, W_img), cell_target / cell_weight (B, P, M, N): the last axis is the width
+            out[key] = torch.where(flip.view(-1, *([1] * (val.dim() - 1))), val.flip(-1), val)
+    return out
+
+
 def photometric_augment(frames: torch.Tensor, cfg: AugmentConfig, gen: torch.Generator) -> torch.Tensor:
     """Per-frame brightness/contrast/gamma/noise on (B, W, H, W_img) in [0,1]; nothing geometric."""
     b, w = frames.shape[:2]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 
 import pytest
+import torch
 import yaml
 
 from ldyno.cli import main
@@ -59,6 +60,20 @@ def test_resume_continues_exactly(seq, tmp_path):
         train(_cfg(epochs=4, lr=0.01), [seq], tmp_path / "r", resume=True, progress=False, device="cpu")
     with pytest.raises(InputError, match="already has 3 epochs"):
         train(_cfg(epochs=3), [seq], tmp_path / "r", resume=True, progress=False, device="cpu")
+
+
+def test_resume_with_weight_average_and_mirroring_continues_exactly(seq, tmp_path):
+    kw = {"ema_decay": 0.9, "augment": {"hflip": 0.5}}
+    straight = train(_cfg(epochs=3, **kw), [seq], tmp_path / "s", progress=False, device="cpu")
+    train(_cfg(epochs=1, **kw), [seq], tmp_path / "r", progress=False, device="cpu")
+    resumed = train(_cfg(epochs=3, **kw), [seq], tmp_path / "r", resume=True, progress=False, device="cpu")
+    assert resumed.weights_sha256 == straight.weights_sha256
+    ckpt = load_checkpoint(tmp_path / "s" / "checkpoint.pt")
+    assert weights_sha256(model_from_checkpoint(ckpt, tmp_path)) == straight.weights_sha256   # the averaged ones
+    raw = {k: v for k, v in ckpt["raw_state_dict"].items() if v.dtype.is_floating_point}
+    assert any(not torch.equal(v, ckpt["state_dict"][k]) for k, v in raw.items())
+    plain = train(_cfg(epochs=3), [seq], tmp_path / "p", progress=False, device="cpu")
+    assert plain.weights_sha256 != straight.weights_sha256
 
 
 def test_refusals(seq, tmp_path):

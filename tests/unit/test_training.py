@@ -193,3 +193,53 @@ def test_the_vio_start_state_cache_keys_on_the_estimators_config(tmp_path, monke
     est = cached_vio_estimate(seq, tmp_path / "cache")
     assert calls == ["s", "s"]                         # another estimator config is another entry
     np.testing.assert_array_equal(est.t_ns, states.t_ns)
+
+
+def test_mirror_batch_mirrors_images_labels_and_motion_consistently():
+    """A mirrored window is the window of the mirrored world: the pair motion of S·T·S (S = diag(−1, 1, 1)), checked
+    by projecting points (principal point at the image centre) through both and flipping the first projection."""
+    from ldyno.training.dataset import mirror_batch
+    from ldyno.training.geometry import T_from_rel6, rel6_from_T
+    rng = np.random.default_rng(3)
+    rel = np.concatenate([rng.normal(0, 0.05, (2, 3, 3)), rng.normal(0, 0.02, (2, 3, 3))], -1)   # (B=2, P=3, 6)
+    frames = torch.from_numpy(rng.random((2, 4, 6, 10)).astype(np.float32))
+    target = torch.from_numpy(rng.random((2, 3, 2, 5)).astype(np.float32))
+    batch = {"frames": frames, "proxy": torch.from_numpy(rel), "gt": None, "cell_target": target,
+             "cell_weight": target * 2}
+    out = mirror_batch(batch, torch.tensor([True, False]))
+    assert out["gt"] is None
+    assert torch.equal(out["frames"][0], frames[0].flip(-1)) and torch.equal(out["frames"][1], frames[1])
+    assert torch.equal(out["cell_target"][0], target[0].flip(-1)) and torch.equal(out["cell_weight"][1], target[1] * 2)
+    assert torch.equal(out["proxy"][1], batch["proxy"][1])
+    S = np.diag([-1.0, 1.0, 1.0, 1.0])
+    for p in range(3):
+        T = T_from_rel6(rel[0, p])
+        np.testing.assert_allclose(out["proxy"][0, p].numpy(), rel6_from_T(S @ T @ S), atol=1e-12)
+        X = np.c_[rng.uniform(-1, 1, (20, 2)), rng.uniform(2, 4, 20), np.ones(20)]   # points in camera 1
+        x1 = X[:, :2] / X[:, 2:3]
+        Y = (T @ X.T).T                                                                # the same points in camera 0
+        x0 = Y[:, :2] / Y[:, 2:3]
+        Tm = T_from_rel6(out["proxy"][0, p].numpy())
+        Ym = (Tm @ (S @ X.T)).T                     # the mirrored world seen through the mirrored motion
+        np.testing.assert_allclose(Ym[:, :2] / Ym[:, 2:3], x0 * [-1, 1], atol=1e-12)
+        assert np.allclose((S @ X.T).T[:, 0] / X[:, 2], -x1[:, 0])
+    assert mirror_batch(batch, torch.tensor([False, False])) is batch
+
+
+def test_ema_update_averages_floats_and_copies_counts():
+    from ldyno.model.config import ModelConfig
+    from ldyno.model.net import LdynoNet
+    from ldyno.training.loop import ema_update
+    torch.manual_seed(0)
+    a, b = LdynoNet(ModelConfig()), LdynoNet(ModelConfig())
+    before = {k: v.clone() for k, v in a.state_dict().items()}
+    b.state_dict()["features.encoder.0.1.num_batches_tracked"].fill_(7)
+    ema_update(a, b, 0.9)
+    for k, v in a.state_dict().items():
+        if v.dtype.is_floating_point:
+            torch.testing.assert_close(v, 0.9 * before[k] + 0.1 * b.state_dict()[k], rtol=0, atol=1e-7)
+        else:
+            assert torch.equal(v, b.state_dict()[k]), k
+    assert int(a.state_dict()["features.encoder.0.1.num_batches_tracked"]) == 7
+    with pytest.raises(Exception, match="ema_decay"):
+        TrainConfig(ema_decay=1.0).validate()
