@@ -61,9 +61,6 @@ class TrainConfig:
                                   #   down to lr · lr_min_ratio (last epoch); a --resume to more epochs re-plans it
     lr_min_ratio: float = 0.1     # the cosine schedule's final fraction of lr
     weight_decay: float = 1e-4    # AdamW weight decay
-    ema_decay: float = 0.0        # > 0: validation, RUN/best.pt and the saved weights use an exponential moving
-                                  #   average of the weights (buffers too), updated after every optimiser step with
-                                  #   this decay (0.995 ≈ the last 200 steps); 0 = the raw weights
     beta: float = 1.0             # rotation weight in the pose MSE (both terms in model output units)
     consistency_weight: float = 2.0  # weight of the per-cell BCE term (objective pose+consistency)
     val_fraction: float = 0.2     # last fraction (by time) of each sequence kept for validation
@@ -97,8 +94,6 @@ class TrainConfig:
             raise InputError("train.val_keep_ratio must be in (0, 1] and train.val_smoothing in [0, 1)")
         if not 0.0 <= self.lr_min_ratio <= 1.0:
             raise InputError(f"train.lr_min_ratio must be in [0, 1], got {self.lr_min_ratio}")
-        if not 0.0 <= self.ema_decay < 1.0:
-            raise InputError(f"train.ema_decay must be in [0, 1), got {self.ema_decay}")
         if not 0.0 <= self.augment.hflip <= 1.0:
             raise InputError(f"train.augment.hflip must be in [0, 1], got {self.augment.hflip}")
         if not 0.0 < self.val_fraction < 1.0:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import csv
 import io
 import logging
@@ -84,21 +83,9 @@ def _prepare_out(out: Path, cfg: TrainConfig, resume: bool, force: bool, info: d
     return None
 
 
-@torch.no_grad()
-def ema_update(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:
-    """``ema ← decay·ema + (1 − decay)·model`` for every floating-point parameter and buffer; integer buffers
-    (BatchNorm's batch count) are copied."""
-    for e, m in zip(ema.state_dict().values(), model.state_dict().values()):
-        if e.dtype.is_floating_point:
-            e.mul_(decay).add_(m.detach(), alpha=1.0 - decay)
-        else:
-            e.copy_(m)
-
-
 def _run_batches(model, data, windows, cfg: TrainConfig, device, *, train: bool, opt=None,
-                 gen: torch.Generator | None = None, bar=None, ema=None) -> dict[str, float | list]:
-    """One pass over ``windows``; returns summed losses and per-pair predictions (validation). ``ema``: the
-    averaged copy of the (undistributed) model, updated after every step (``cfg.ema_decay``)."""
+                 gen: torch.Generator | None = None, bar=None) -> dict[str, float | list]:
+    """One pass over ``windows``; returns summed losses and per-pair predictions (validation)."""
     sums = {"loss": 0.0, "pose": 0.0, "cons": 0.0, "n": 0}
     preds, proxies, gts = [], [], []
     use_cons = uses_labels(cfg)
@@ -123,8 +110,6 @@ def _run_batches(model, data, windows, cfg: TrainConfig, device, *, train: bool,
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-            if ema is not None:
-                ema_update(ema, model.module if hasattr(model, "module") else model, cfg.ema_decay)
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(loss=f"{loss.item():.3f}")
@@ -193,12 +178,6 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequence
     else:
         model = LdynoNet(cfg.model)
     model.to(dev)
-    ema = None
-    if cfg.ema_decay > 0:          # the averaged weights: what is validated, selected and saved
-        ema = copy.deepcopy(model).eval()
-        if ckpt is not None:       # resume: the raw weights continue training, the saved ones are the average
-            model.load_state_dict(ckpt["raw_state_dict"])
-    evaluated = ema if ema is not None else model
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     rows: list[dict] = []
     start = 0
@@ -242,11 +221,11 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequence
         gen = torch.Generator().manual_seed(int(np.random.default_rng([cfg.seed, epoch, info.rank, 7])
                                                 .integers(0, 2 ** 62)))
         net.train()
-        tr = _run_batches(net, data, mine, cfg, dev, train=True, opt=opt, gen=gen, bar=bar, ema=ema)
+        tr = _run_batches(net, data, mine, cfg, dev, train=True, opt=opt, gen=gen, bar=bar)
         ddp.sync_buffers(model, info)
         tot = ddp.all_reduce_sum(torch.tensor([tr["loss"], tr["n"]], dtype=torch.float64), info)
         net.eval()
-        va = _run_batches(evaluated, data, val_w, cfg, dev, train=False)
+        va = _run_batches(model, data, val_w, cfg, dev, train=False)
         row = {"epoch": epoch + 1, "lr": lr, "train_loss": float(tot[0] / tot[1]),
                "val_loss": va["loss"] / va["n"], "val_pose_loss": va["pose"] / va["n"],
                "val_consistency_loss": (va["cons"] / va["n"]) if cfg.objective != "pose" else None}
@@ -259,7 +238,7 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequence
         else:
             row["t_err_gt_m"] = row["r_err_gt_deg"] = None
         if vals:
-            row.update(mask_metric(evaluated, vals, cfg, dev))
+            row.update(mask_metric(model, vals, cfg, dev))
             row.pop("val_kept_keypoints")
         key, sign = SELECTION_KEYS[cfg.val_select] if vals else ("val_loss", 1.0)
         best_before = min((sign * r[key] for r in rows if r.get(key) is not None), default=None)
@@ -268,12 +247,10 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequence
         rows.append(row)
         if info.is_main:
             payload = {"model_config": to_dict(cfg.model), "train_config": to_dict(cfg),
-                       "state_dict": {k: v.detach().cpu() for k, v in evaluated.state_dict().items()},
+                       "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
                        "optimizer": opt.state_dict(), "epoch": epoch + 1, "log": rows,
                        "selection": key, "trained_on": train_records, "validated_on": val_records,
                        "label_quality": label_quality}
-            if ema is not None:
-                payload["raw_state_dict"] = {k: v.detach().cpu() for k, v in model.state_dict().items()}
             blob = checkpoint_bytes(payload)
             atomic_write_bytes(out / CHECKPOINT, blob)
             if row["best"]:
@@ -288,7 +265,7 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequence
                          if vals else "") + ("  best" if row["best"] else ""))
     bar.close()
     ddp.barrier(info)
-    digest = weights_sha256(evaluated)
+    digest = weights_sha256(model)
     log.info("rank %d/%d: final weights sha256 %s", info.rank, info.world_size, digest)
     return TrainResult(out=out, rows=rows, weights_sha256=digest, world_size=info.world_size)
 

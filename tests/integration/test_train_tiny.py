@@ -5,7 +5,6 @@ from __future__ import annotations
 import csv
 
 import pytest
-import torch
 import yaml
 
 from ldyno.cli import main
@@ -62,18 +61,14 @@ def test_resume_continues_exactly(seq, tmp_path):
         train(_cfg(epochs=3), [seq], tmp_path / "r", resume=True, progress=False, device="cpu")
 
 
-def test_resume_with_weight_average_and_mirroring_continues_exactly(seq, tmp_path):
-    kw = {"ema_decay": 0.9, "augment": {"hflip": 0.5}}
+def test_resume_with_mirroring_continues_exactly(seq, tmp_path):
+    kw = {"augment": {"hflip": 0.5}}
     straight = train(_cfg(epochs=3, **kw), [seq], tmp_path / "s", progress=False, device="cpu")
     train(_cfg(epochs=1, **kw), [seq], tmp_path / "r", progress=False, device="cpu")
     resumed = train(_cfg(epochs=3, **kw), [seq], tmp_path / "r", resume=True, progress=False, device="cpu")
     assert resumed.weights_sha256 == straight.weights_sha256
-    ckpt = load_checkpoint(tmp_path / "s" / "checkpoint.pt")
-    assert weights_sha256(model_from_checkpoint(ckpt, tmp_path)) == straight.weights_sha256   # the averaged ones
-    raw = {k: v for k, v in ckpt["raw_state_dict"].items() if v.dtype.is_floating_point}
-    assert any(not torch.equal(v, ckpt["state_dict"][k]) for k, v in raw.items())
     plain = train(_cfg(epochs=3), [seq], tmp_path / "p", progress=False, device="cpu")
-    assert plain.weights_sha256 != straight.weights_sha256
+    assert plain.weights_sha256 != straight.weights_sha256       # the mirrored windows did change the training
 
 
 def test_refusals(seq, tmp_path):

@@ -225,21 +225,3 @@ def test_mirror_batch_mirrors_images_labels_and_motion_consistently():
         assert np.allclose((S @ X.T).T[:, 0] / X[:, 2], -x1[:, 0])
     assert mirror_batch(batch, torch.tensor([False, False])) is batch
 
-
-def test_ema_update_averages_floats_and_copies_counts():
-    from ldyno.model.config import ModelConfig
-    from ldyno.model.net import LdynoNet
-    from ldyno.training.loop import ema_update
-    torch.manual_seed(0)
-    a, b = LdynoNet(ModelConfig()), LdynoNet(ModelConfig())
-    before = {k: v.clone() for k, v in a.state_dict().items()}
-    b.state_dict()["features.encoder.0.1.num_batches_tracked"].fill_(7)
-    ema_update(a, b, 0.9)
-    for k, v in a.state_dict().items():
-        if v.dtype.is_floating_point:
-            torch.testing.assert_close(v, 0.9 * before[k] + 0.1 * b.state_dict()[k], rtol=0, atol=1e-7)
-        else:
-            assert torch.equal(v, b.state_dict()[k]), k
-    assert int(a.state_dict()["features.encoder.0.1.num_batches_tracked"]) == 7
-    with pytest.raises(Exception, match="ema_decay"):
-        TrainConfig(ema_decay=1.0).validate()
