@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import os
@@ -271,7 +272,7 @@ class _MaskMaker:
         could not decode (skip mode) yields None, and the learned mask pairs the next frames with decoded ones only."""
         from concurrent.futures import ThreadPoolExecutor
         n = self.cfg.threads if self.scorer is not None else None
-        init = None if n is None else (lambda: _torch_threads(n).__enter__())   # this thread's torch threads
+        init = None if n is None else (lambda: _set_torch_threads(n))   # this thread's torch threads
 
         def job(k: int, img, dyn):
             mask, scores, cells, a_ms = self(k, img, dyn)
@@ -305,31 +306,13 @@ def run_sequence(seq: Sequence, cfg: RunConfig, progress: bool = True, record_fr
     """Estimate a trajectory for ``seq`` as ``cfg`` says; compute every per-frame figure (no files written).
     ``record_frames``: also keep a :class:`FrameRecord` per frame in ``RunResult.frames`` (for the viewer)."""
     cfg = cfg.validate()
-    with _torch_threads(cfg.threads if cfg.mask == "learned" else None), _gil_switch_interval(GIL_SWITCH_INTERVAL_S), \
-            _opencv_threads(OPENCV_THREADS):
+    with contextlib.ExitStack() as scope:   # process-wide settings for the run, each restored after it
+        if cfg.mask == "learned" and cfg.threads is not None:
+            import torch    # set once: switching per frame costs ~25 ms (the OpenMP pool is rebuilt)
+            scope.enter_context(_scoped(torch.get_num_threads, torch.set_num_threads, cfg.threads))
+        scope.enter_context(_scoped(sys.getswitchinterval, sys.setswitchinterval, GIL_SWITCH_INTERVAL_S))
+        scope.enter_context(_scoped(cv2.getNumThreads, cv2.setNumThreads, OPENCV_THREADS))
         return _run_sequence(seq, cfg, progress, record_frames)
-
-
-# OpenCV's own worker pool during a run. The frame loop already keeps two threads busy (plus the PNG decoder);
-# OpenCV's parallel_for on top of them only oversubscribes a laptop's cores. Measured on the first 800 frames of the
-# V1_01 replay (2 cores): 19.1 / 19.8 frames/s with OpenCV's default pool, 21.3 / 23.3 with none (attention 20 → 12
-# ms per frame, backend p99 17.2 → 15 ms); the results are bit-identical.
-OPENCV_THREADS = 1
-
-
-class _opencv_threads:
-    """``cv2.setNumThreads`` for the duration of a run, restored after it."""
-
-    def __init__(self, n: int):
-        self.n, self.old = n, None
-
-    def __enter__(self):
-        self.old = cv2.getNumThreads()
-        cv2.setNumThreads(self.n)
-        return self
-
-    def __exit__(self, *exc):
-        cv2.setNumThreads(self.old)
 
 
 # The frame loop runs two threads (attention + detection + tracking ahead, matching + geometry + smoother here).
@@ -339,39 +322,27 @@ class _opencv_threads:
 # pair alone, 166 ms beside a pure-Python busy thread at 5 ms, 52.6 ms at 1 ms, 24.3 ms at 0.5 ms.
 GIL_SWITCH_INTERVAL_S = 0.0005
 
-
-class _gil_switch_interval:
-    """``sys.setswitchinterval`` for the duration of a run, restored after it (nothing global outlives the run)."""
-
-    def __init__(self, seconds: float):
-        self.seconds, self.old = seconds, None
-
-    def __enter__(self):
-        self.old = sys.getswitchinterval()
-        sys.setswitchinterval(self.seconds)
-        return self
-
-    def __exit__(self, *exc):
-        sys.setswitchinterval(self.old)
+# OpenCV's own worker pool during a run. The frame loop already keeps two threads busy (plus the PNG decoder);
+# OpenCV's parallel_for on top of them only oversubscribes a laptop's cores. Measured on the first 800 frames of the
+# V1_01 replay (2 cores): 19.1 / 19.8 frames/s with OpenCV's default pool, 21.3 / 23.3 with none (attention 20 → 12
+# ms per frame, backend p99 17.2 → ≈ 15 ms); the results are bit-identical.
+OPENCV_THREADS = 1
 
 
-class _torch_threads:
-    """torch's thread count set once for a run and restored after it (switching per frame costs ~25 ms)."""
+@contextlib.contextmanager
+def _scoped(get, put, value):
+    """A process-wide setting (``get()`` / ``put(value)``) at ``value`` for a ``with`` block, restored after it."""
+    old = get()
+    put(value)
+    try:
+        yield
+    finally:
+        put(old)
 
-    def __init__(self, n: Optional[int]):
-        self.n, self.old = n, None
 
-    def __enter__(self):
-        if self.n is not None:
-            import torch
-            self.old = torch.get_num_threads()
-            torch.set_num_threads(self.n)
-        return self
-
-    def __exit__(self, *exc):
-        if self.old is not None:
-            import torch
-            torch.set_num_threads(self.old)
+def _set_torch_threads(n: int) -> None:
+    import torch
+    torch.set_num_threads(n)
 
 
 def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: bool = False) -> RunResult:
