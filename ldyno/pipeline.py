@@ -90,6 +90,11 @@ class RunConfig:
     threads: Optional[int] = 1             # torch threads for attention, set once for the run (None = torch's
                                            #   default: all cores; 1 leaves a core to image decode and OpenCV —
                                            #   attention measured 6 ms on 1 thread vs 56 ms CPU on 2 with a busy machine)
+    opencv_threads: Optional[int] = 1      # OpenCV's worker threads during the run (None = OpenCV's default, all
+                                           #   cores). 1: the loop's own threads already fill two cores (ORB, V1_01
+                                           #   replay, 800 frames: 19.1/19.8 → 21.3/23.3 frames/s, bit-identical);
+                                           #   a slow detector that leaves the other core idle gains from None
+                                           #   (KAZE, 40 frames: 21.2 s with 1, 15.2 s with the default)
     vio_tracks: str = "klt"                # vio landmark tracks: "klt" (detector keypoints in the mask, followed by
                                            #   KLT: sub-pixel, frontend/tracking.py) | "matches" (the consecutive
                                            #   two-view inlier matches carry track ids; keypoint-quantised)
@@ -113,6 +118,8 @@ class RunConfig:
             raise InputError(f"unknown init '{self.init}' (one of {', '.join(INITS)})")
         if not 0.0 < self.keep_ratio <= 1.0:
             raise InputError(f"keep_ratio must be in (0, 1], got {self.keep_ratio}")
+        if self.opencv_threads is not None and self.opencv_threads < 1:
+            raise InputError(f"opencv_threads must be >= 1 or null, got {self.opencv_threads}")
         if self.track_keep_ratio is not None and not 0.0 < self.track_keep_ratio <= 1.0:
             raise InputError(f"track_keep_ratio must be in (0, 1] or null, got {self.track_keep_ratio}")
         if self.max_frames is not None and self.max_frames < 2:
@@ -311,7 +318,8 @@ def run_sequence(seq: Sequence, cfg: RunConfig, progress: bool = True, record_fr
             import torch    # set once: switching per frame costs ~25 ms (the OpenMP pool is rebuilt)
             scope.enter_context(_scoped(torch.get_num_threads, torch.set_num_threads, cfg.threads))
         scope.enter_context(_scoped(sys.getswitchinterval, sys.setswitchinterval, GIL_SWITCH_INTERVAL_S))
-        scope.enter_context(_scoped(cv2.getNumThreads, cv2.setNumThreads, OPENCV_THREADS))
+        if cfg.opencv_threads is not None:
+            scope.enter_context(_scoped(cv2.getNumThreads, cv2.setNumThreads, cfg.opencv_threads))
         return _run_sequence(seq, cfg, progress, record_frames)
 
 
@@ -321,12 +329,6 @@ def run_sequence(seq: Sequence, cfg: RunConfig, progress: bool = True, record_fr
 # pass of the network hands over dozens of times. Measured here (1 torch thread, the shipped model): 6.6 ms per
 # pair alone, 166 ms beside a pure-Python busy thread at 5 ms, 52.6 ms at 1 ms, 24.3 ms at 0.5 ms.
 GIL_SWITCH_INTERVAL_S = 0.0005
-
-# OpenCV's own worker pool during a run. The frame loop already keeps two threads busy (plus the PNG decoder);
-# OpenCV's parallel_for on top of them only oversubscribes a laptop's cores. Measured on the first 800 frames of the
-# V1_01 replay (2 cores): 19.1 / 19.8 frames/s with OpenCV's default pool, 21.3 / 23.3 with none (attention 20 → 12
-# ms per frame, backend p99 17.2 → ≈ 15 ms); the results are bit-identical.
-OPENCV_THREADS = 1
 
 
 @contextlib.contextmanager
