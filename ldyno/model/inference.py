@@ -79,9 +79,7 @@ class AttentionScorer:
         c = self.config
         small = _resize(img, c.input_width, c.input_height)    # resized once: it is the next pairs' first frame too
         prev, prev_small = self._history[0] if self._history else (img, small)
-        if prev.shape != img.shape:
-            raise InputError(f"frame is {img.shape[1]}x{img.shape[0]} but the previous frame is "
-                             f"{prev.shape[1]}x{prev.shape[0]}", self.source)
+        self._check_same_size(prev, img)
         out = self._pair_scores(prev_small, small)
         self._history.append((img, small))
         return out
@@ -97,13 +95,16 @@ class AttentionScorer:
             raise InputError(f"{name} is {w}x{h} but the checkpoint's model expects {c.input_width}x{c.input_height}"
                              f" (or a frame of that aspect ratio, which is resized)", self.source)
 
+    def _check_same_size(self, prev_img: np.ndarray, img: np.ndarray) -> None:
+        if prev_img.shape != img.shape:
+            raise InputError(f"frame is {img.shape[1]}x{img.shape[0]} but the previous frame is "
+                             f"{prev_img.shape[1]}x{prev_img.shape[0]}", self.source)
+
     def scores(self, prev_img: np.ndarray, img: np.ndarray) -> np.ndarray:
         """Attention of the pair (previous frame, this frame): (M, N) float64, ≥ 0, summing to 1."""
         self._check(prev_img, "previous frame")
         self._check(img, "frame")
-        if prev_img.shape != img.shape:
-            raise InputError(f"frame is {img.shape[1]}x{img.shape[0]} but the previous frame is "
-                             f"{prev_img.shape[1]}x{prev_img.shape[0]}", self.source)
+        self._check_same_size(prev_img, img)
         c = self.config
         return self._pair_scores(_resize(prev_img, c.input_width, c.input_height),
                                  _resize(img, c.input_width, c.input_height))
