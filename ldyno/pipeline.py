@@ -67,8 +67,12 @@ class RunConfig:
                                            #   t_cam + offset; None = the data's own (Kalibr's timeshift_cam_imu
                                            #   for a bag, else 0)
     checkpoint: Optional[str] = None       # learned mask weights; None = the shipped checkpoint
-    attention_smoothing: float = 0.9       # EMA of attention scores across frames, in [0, 1) (0.9 measured better
-                                           #   than none on the held-out sequence: ldyno/checkpoints/README.md)
+    attention_smoothing: float = 0.0       # learned mask: EMA of the attention scores across frames, in [0, 1)
+                                           #   (0 = none; before session 20 the default was 0.9, chosen on seed 7)
+    attention_min_frames: int = 5          # ... then each cell's minimum score over the last this many frames
+                                           #   (1 = off): a cell that looked inconsistent recently stays out
+                                           #   (ldyno.model.inference.TemporalScoreFilter). Chosen on validation
+                                           #   seeds 200-202 (mask informedness 0.378 with EMA 0.9 → 0.431; README)
     oracle_dilate_px: int = 8              # oracle mask: dilation of dynamic_mask before it is cut out
     match_ratio: float = 0.8               # Lowe ratio of the mutual-nearest-neighbour matcher
     label_threshold_px: float = 2.0        # ground-truth labels: a match is a true inlier within this reprojection
@@ -122,6 +126,10 @@ class RunConfig:
             raise InputError(f"opencv_threads must be >= 1 or null, got {self.opencv_threads}")
         if self.track_keep_ratio is not None and not 0.0 < self.track_keep_ratio <= 1.0:
             raise InputError(f"track_keep_ratio must be in (0, 1] or null, got {self.track_keep_ratio}")
+        if isinstance(self.attention_min_frames, bool) or self.attention_min_frames < 1:
+            raise InputError(f"attention_min_frames must be an integer >= 1, got {self.attention_min_frames}")
+        if not 0.0 <= self.attention_smoothing < 1.0:
+            raise InputError(f"attention_smoothing must be in [0, 1), got {self.attention_smoothing}")
         if self.max_frames is not None and self.max_frames < 2:
             raise InputError(f"max_frames must be at least 2, got {self.max_frames}")
         return self
@@ -219,7 +227,9 @@ class _MaskMaker:
             if not ckpt.is_file():
                 raise InputError("checkpoint does not exist (train one with `ldyno-vio train` or pass --checkpoint)",
                                  ckpt)
-            self.scorer = AttentionScorer.from_checkpoint(ckpt, threads=cfg.threads, smoothing=cfg.attention_smoothing)
+            self.scorer = AttentionScorer.from_checkpoint(ckpt, threads=cfg.threads,
+                                                          smoothing=cfg.attention_smoothing,
+                                                          min_frames=cfg.attention_min_frames)
             self.grid = self.scorer.grid_shape
         if cfg.mask == "oracle" and not seq.images.has_dynamic_mask:
             raise InputError("mask 'oracle' needs cam0/dynamic_mask/ (written by `ldyno-vio synth`)", seq.path)

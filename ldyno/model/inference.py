@@ -31,36 +31,74 @@ def _resize(img: np.ndarray, width: int, height: int) -> np.ndarray:
     return cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA)
 
 
+class TemporalScoreFilter:
+    """The scores of a sequence's frames, filtered across time (``run`` and the validation metric alike).
+
+    1. ``smoothing`` in [0, 1): exponential moving average ``e_t = (1 − a)·raw_t + a·e_{t−1}`` (0 = none);
+    2. ``min_frames`` ≥ 1: each cell's minimum of ``e`` over the last ``min_frames`` frames (1 = none), so a cell
+       that looked inconsistent in one of them stays out of the mask. A moving object's low scores move with it;
+       the minimum covers the cells it has just left, where an average lags behind it and lets them back in;
+    3. normalised to sum to 1.
+    """
+
+    def __init__(self, smoothing: float = 0.0, min_frames: int = 1, source: str = "attention"):
+        if not 0.0 <= smoothing < 1.0:
+            raise InputError(f"attention smoothing must be in [0, 1), got {smoothing}", source)
+        if isinstance(min_frames, bool) or not isinstance(min_frames, int) or min_frames < 1:
+            raise InputError(f"attention min_frames must be an integer >= 1, got {min_frames!r}", source)
+        self.smoothing = smoothing
+        self.min_frames = min_frames
+        self._prev: np.ndarray | None = None
+        self._recent: deque = deque(maxlen=min_frames)
+
+    def reset(self) -> None:
+        """Forget the past (start of a new sequence)."""
+        self._prev = None
+        self._recent.clear()
+
+    def __call__(self, raw: np.ndarray) -> np.ndarray:
+        """Next frame's raw scores (M, N) → filtered scores (M, N) float64 summing to 1."""
+        e = np.asarray(raw, dtype=np.float64)
+        if self.smoothing > 0 and self._prev is not None and self._prev.shape == e.shape:
+            e = (1 - self.smoothing) * e + self.smoothing * self._prev
+        e = e / e.sum()
+        self._prev = e
+        if self.min_frames == 1:
+            return e
+        if self._recent and self._recent[-1].shape != e.shape:
+            self._recent.clear()
+        self._recent.append(e)
+        out = np.min(np.stack(self._recent), axis=0) if len(self._recent) > 1 else e
+        return out / out.sum()
+
+
 class AttentionScorer:
     """Score grids from a trained LdynoNet (FeatureNet + AttentionNet only; PoseNet is not run).
 
-    ``smoothing`` in [0, 1): exponential moving average of the scores across consecutive calls
-    (``s_t = (1 − a)·raw_t + a·s_{t−1}``); 0 = none. :meth:`score_frame` feeds a sequence frame by frame and
-    pairs each frame with the one ``pair_gap`` frames before it (the model's config). Call :meth:`reset`
-    between sequences.
+    ``smoothing`` / ``min_frames``: the :class:`TemporalScoreFilter` applied across consecutive calls (defaults:
+    none). :meth:`score_frame` feeds a sequence frame by frame and pairs each frame with the one ``pair_gap``
+    frames before it (the model's config). Call :meth:`reset` between sequences.
     """
 
     def __init__(self, model: LdynoNet, *, device: str = "cpu", threads: int | None = None, smoothing: float = 0.0,
-                 source: str = "model"):
-        if not 0.0 <= smoothing < 1.0:
-            raise InputError(f"attention smoothing must be in [0, 1), got {smoothing}")
+                 min_frames: int = 1, source: str = "model"):
+        self.filter = TemporalScoreFilter(smoothing, min_frames, source)
         self.model = model.to(device).eval()
         self.config: ModelConfig = model.cfg
         self.device = torch.device(device)
         self.threads = threads
-        self.smoothing = smoothing
         self.source = source
-        self._prev: np.ndarray | None = None
         self._history: deque = deque(maxlen=self.config.pair_gap)   # the last pair_gap (frame, resized frame)s
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: str = "cpu", threads: int | None = None,
-                        smoothing: float = 0.0, expected: ModelConfig | None = None) -> "AttentionScorer":
+                        smoothing: float = 0.0, min_frames: int = 1,
+                        expected: ModelConfig | None = None) -> "AttentionScorer":
         """Load ``path`` (InputError when missing / not a checkpoint / weights that do not fit / a model config
         other than ``expected``, naming the differing keys)."""
         ckpt = load_checkpoint(path)
         return cls(model_from_checkpoint(ckpt, path, expected), device=device, threads=threads,
-                   smoothing=smoothing, source=str(path))
+                   smoothing=smoothing, min_frames=min_frames, source=str(path))
 
     @property
     def grid_shape(self) -> tuple[int, int]:
@@ -68,8 +106,8 @@ class AttentionScorer:
         return self.config.grid_shape
 
     def reset(self) -> None:
-        """Forget the smoothing state and the frame history (start of a new sequence)."""
-        self._prev = None
+        """Forget the filter's state and the frame history (start of a new sequence)."""
+        self.filter.reset()
         self._history.clear()
 
     def score_frame(self, img: np.ndarray) -> np.ndarray:
@@ -125,12 +163,7 @@ class AttentionScorer:
         finally:
             if switch:
                 torch.set_num_threads(old)
-        raw = s[0].double().cpu().numpy()
-        if self.smoothing > 0 and self._prev is not None and self._prev.shape == raw.shape:
-            raw = (1 - self.smoothing) * raw + self.smoothing * self._prev
-        raw = raw / raw.sum()
-        self._prev = raw
-        return raw
+        return self.filter(s[0].double().cpu().numpy())
 
 
 def benchmark(threads: int = 1, n: int = 50, checkpoint: str | Path | None = None, warmup: int = 5,

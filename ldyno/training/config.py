@@ -69,7 +69,8 @@ class TrainConfig:
                                   #   estimate = IMU-only from a still start (drifts); groundtruth = the truth
                                   #   (an evaluation aid, never the default)
     val_keep_ratio: float = 0.51  # validation mask metric (--val-path sequences): the mask's kept area, as run's
-    val_smoothing: float = 0.9    # ... and its attention smoothing (run's attention_smoothing default)
+    val_smoothing: float = 0.0    # ... its attention smoothing (run's attention_smoothing default)
+    val_min_frames: int = 5       # ... and its minimum over recent frames (run's attention_min_frames default)
     val_select: Literal["informedness", "dynamic_ratio"] = "informedness"  # the metric that picks RUN/best.pt:
                                   #   static recall − dynamic recall of the mask (highest; 0 = full image or
                                   #   random), or the dynamic share of its keypoints alone (lowest; blind to a
@@ -92,6 +93,8 @@ class TrainConfig:
             raise InputError("train.consistency.inconsistent_cell_count must be >= 0")
         if not 0.0 < self.val_keep_ratio <= 1.0 or not 0.0 <= self.val_smoothing < 1.0:
             raise InputError("train.val_keep_ratio must be in (0, 1] and train.val_smoothing in [0, 1)")
+        if self.val_min_frames < 1:
+            raise InputError(f"train.val_min_frames must be >= 1, got {self.val_min_frames}")
         if not 0.0 <= self.lr_min_ratio <= 1.0:
             raise InputError(f"train.lr_min_ratio must be in [0, 1], got {self.lr_min_ratio}")
         if not 0.0 <= self.augment.hflip <= 1.0:

@@ -14,7 +14,7 @@ from ldyno.errors import InputError
 from ldyno.model import LdynoNet, ModelConfig
 from ldyno.model.checkpoint import checkpoint_bytes, weights_sha256
 from ldyno.model.config import to_dict
-from ldyno.model.inference import AttentionScorer, benchmark
+from ldyno.model.inference import AttentionScorer, TemporalScoreFilter, benchmark
 from ldyno.model.net import count_parameters
 
 TINY = ModelConfig(input_width=32, input_height=24, encoder_channels=(8, 8), feature_channels=16,
@@ -103,6 +103,62 @@ def test_ema_smoothing():
     np.testing.assert_allclose(ema.scores(f[1], f[2]), b)
     with pytest.raises(InputError, match="smoothing"):
         AttentionScorer(model, smoothing=1.0)
+
+
+def test_temporal_min_keeps_a_cell_out_for_min_frames():
+    """A cell that scores low once stays low for exactly min_frames frames (hand-computed grids)."""
+    flat = np.full((2, 3), 1.0)
+    dip = flat.copy()
+    dip[0, 1] = 0.1                       # the cell (0, 1) looks inconsistent in this frame only
+    filt = TemporalScoreFilter(min_frames=3)
+    outs = [filt(g) for g in (flat, dip, flat, flat, flat)]
+    held = np.full((2, 3), 1 / 6)          # min of the normalised grids flat/6 and dip/5.1
+    held[0, 1] = 0.1 / 5.1
+    for k, out in enumerate(outs):
+        assert out.sum() == pytest.approx(1.0, abs=1e-12)
+        expect = held if k in (1, 2, 3) else flat   # frames 1..3 still hold the dip in their last 3 frames
+        np.testing.assert_allclose(out, expect / expect.sum(), rtol=1e-12)
+        assert (out[0, 1] < out[0, 0]) == (k in (1, 2, 3))
+    filt.reset()
+    np.testing.assert_allclose(filt(flat), flat / flat.sum())
+
+
+def test_temporal_filter_smooths_first_then_takes_the_minimum():
+    rng = np.random.default_rng(1)
+    raw = [rng.uniform(0.1, 1.0, (3, 4)) for _ in range(4)]
+    filt = TemporalScoreFilter(smoothing=0.5, min_frames=2)
+    e, ema, got = None, [], []
+    for r in raw:                          # the EMA of normalised grids, by hand
+        x = r if e is None else 0.5 * r + 0.5 * e
+        e = x / x.sum()
+        ema.append(e)
+        got.append(filt(r))
+    for k in range(4):
+        m = ema[k] if k == 0 else np.minimum(ema[k], ema[k - 1])
+        np.testing.assert_allclose(got[k], m / m.sum(), rtol=1e-12)
+    # min_frames 1 is the EMA alone, smoothing 0 and min_frames 1 the normalised raw grid
+    one = TemporalScoreFilter(smoothing=0.5)
+    np.testing.assert_allclose([one(r) for r in raw], ema, rtol=1e-12)
+    none = TemporalScoreFilter()
+    np.testing.assert_allclose(none(raw[2]), raw[2] / raw[2].sum(), rtol=1e-12)
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(InputError, match="min_frames"):
+            TemporalScoreFilter(min_frames=bad)
+
+
+def test_scorer_applies_the_temporal_minimum():
+    torch.manual_seed(0)
+    model = LdynoNet(TINY)
+    rng = np.random.default_rng(2)
+    f = [rng.integers(0, 256, (24, 32), dtype=np.uint8) for _ in range(4)]
+    raw = AttentionScorer(model)
+    plain = [raw.score_frame(x) for x in f]
+    held = AttentionScorer(model, min_frames=2)
+    got = [held.score_frame(x) for x in f]
+    np.testing.assert_allclose(got[0], plain[0], rtol=1e-12)
+    for k in range(1, 4):
+        m = np.minimum(plain[k], plain[k - 1])
+        np.testing.assert_allclose(got[k], m / m.sum(), rtol=1e-12)
 
 
 def test_pair_gap_pairs_each_frame_with_the_one_gap_frames_before(tmp_path):
