@@ -241,7 +241,11 @@ SHIPPED = Path(__file__).resolve().parents[2] / "ldyno" / "checkpoints" / "ldyno
 def test_shipped_checkpoint_is_small_and_its_attention_is_real():
     assert SHIPPED.is_file(), f"shipped checkpoint missing at {SHIPPED}"
     assert SHIPPED.stat().st_size <= 10 * 1024 * 1024
-    scorer = AttentionScorer.from_checkpoint(SHIPPED, expected=ModelConfig())
+    # the shipped file is what its documented command trains: the model config of train_synth.yaml
+    from ldyno.config import load_yaml
+    from ldyno.training.loop import config_from_sources
+    documented = config_from_sources(load_yaml(SHIPPED.parent / "train_synth.yaml"), {}).model
+    scorer = AttentionScorer.from_checkpoint(SHIPPED, expected=documented)
     assert scorer.grid_shape == (15, 24)
     rng = np.random.default_rng(5)
     img0 = cv2.GaussianBlur(rng.integers(0, 256, (480, 752), dtype=np.uint8), (0, 0), 2.0)
