@@ -61,6 +61,9 @@ class TrainConfig:
                                   #   down to lr · lr_min_ratio (last epoch); a --resume to more epochs re-plans it
     lr_min_ratio: float = 0.1     # the cosine schedule's final fraction of lr
     weight_decay: float = 1e-4    # AdamW weight decay
+    weight_average: float = 0.0   # decay per optimiser step of an exponential moving average of the weights
+                                  #   (ldyno.training.averaging); validation, best.pt and the saved weights use
+                                  #   the average, the optimiser the raw weights; 0 = off (the raw weights)
     beta: float = 1.0             # rotation weight in the pose MSE (both terms in model output units)
     consistency_weight: float = 2.0  # weight of the per-cell BCE term (objective pose+consistency)
     val_fraction: float = 0.2     # last fraction (by time) of each sequence kept for validation
@@ -95,6 +98,8 @@ class TrainConfig:
             raise InputError("train.val_keep_ratio must be in (0, 1] and train.val_smoothing in [0, 1)")
         if self.val_min_frames < 1:
             raise InputError(f"train.val_min_frames must be >= 1, got {self.val_min_frames}")
+        if not 0.0 <= self.weight_average < 1.0:
+            raise InputError(f"train.weight_average must be in [0, 1), got {self.weight_average}")
         if not 0.0 <= self.lr_min_ratio <= 1.0:
             raise InputError(f"train.lr_min_ratio must be in [0, 1], got {self.lr_min_ratio}")
         if not 0.0 <= self.augment.hflip <= 1.0:

@@ -25,6 +25,7 @@ from ldyno.model.config import config_differences
 from ldyno.model.net import LdynoNet
 from ldyno.outdir import atomic_write_bytes, atomic_write_text
 from ldyno.training import ddp
+from ldyno.training.averaging import WeightAverage
 from ldyno.training.config import TrainConfig
 from ldyno.training.dataset import (SequenceData, label_precision_recall, load_sequence_data, make_batch,
                                     mirror_batch, photometric_augment, split_windows, uses_labels)
@@ -84,8 +85,9 @@ def _prepare_out(out: Path, cfg: TrainConfig, resume: bool, force: bool, info: d
 
 
 def _run_batches(model, data, windows, cfg: TrainConfig, device, *, train: bool, opt=None,
-                 gen: torch.Generator | None = None, bar=None) -> dict[str, float | list]:
-    """One pass over ``windows``; returns summed losses and per-pair predictions (validation)."""
+                 gen: torch.Generator | None = None, bar=None, after_step=None) -> dict[str, float | list]:
+    """One pass over ``windows``; returns summed losses and per-pair predictions (validation).
+    ``after_step``: called after each optimiser step (the weight average's update)."""
     sums = {"loss": 0.0, "pose": 0.0, "cons": 0.0, "n": 0}
     preds, proxies, gts = [], [], []
     use_cons = uses_labels(cfg)
@@ -110,6 +112,8 @@ def _run_batches(model, data, windows, cfg: TrainConfig, device, *, train: bool,
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
+            if after_step is not None:
+                after_step()
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(loss=f"{loss.item():.3f}")
@@ -181,10 +185,20 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequence
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     rows: list[dict] = []
     start = 0
+    avg = None
     if ckpt is not None:
         opt.load_state_dict(ckpt["optimizer"])
         rows = list(ckpt.get("log", []))
         start = int(ckpt["epoch"])
+        if cfg.weight_average > 0:       # the checkpoint's state_dict is the average; the raw weights lie beside it
+            avg = WeightAverage(model, cfg.weight_average, int(ckpt["average_updates"]),
+                                {k: v.to(dev) for k, v in ckpt["state_dict"].items()})
+            model.load_state_dict(ckpt["train_state_dict"])
+    elif cfg.weight_average > 0:
+        avg = WeightAverage(model, cfg.weight_average)
+    eval_model = model
+    if avg is not None:                  # the averaged weights' own network, only ever in eval mode
+        eval_model = LdynoNet(cfg.model).to(dev).eval()
     cache = Path(estimate_cache) if estimate_cache is not None else out / ESTIMATE_CACHE
     data: list[SequenceData] = [
         load_sequence_data(s, cfg, progress=progress and info.is_main,
@@ -221,11 +235,15 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequence
         gen = torch.Generator().manual_seed(int(np.random.default_rng([cfg.seed, epoch, info.rank, 7])
                                                 .integers(0, 2 ** 62)))
         net.train()
-        tr = _run_batches(net, data, mine, cfg, dev, train=True, opt=opt, gen=gen, bar=bar)
+        tr = _run_batches(net, data, mine, cfg, dev, train=True, opt=opt, gen=gen, bar=bar,
+                          after_step=(lambda: avg.update(model)) if avg is not None else None)
         ddp.sync_buffers(model, info)
+        if avg is not None:
+            avg.copy_to(eval_model)
+            ddp.sync_buffers(eval_model, info)
         tot = ddp.all_reduce_sum(torch.tensor([tr["loss"], tr["n"]], dtype=torch.float64), info)
         net.eval()
-        va = _run_batches(model, data, val_w, cfg, dev, train=False)
+        va = _run_batches(eval_model, data, val_w, cfg, dev, train=False)
         row = {"epoch": epoch + 1, "lr": lr, "train_loss": float(tot[0] / tot[1]),
                "val_loss": va["loss"] / va["n"], "val_pose_loss": va["pose"] / va["n"],
                "val_consistency_loss": (va["cons"] / va["n"]) if cfg.objective != "pose" else None}
@@ -238,7 +256,7 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequence
         else:
             row["t_err_gt_m"] = row["r_err_gt_deg"] = None
         if vals:
-            row.update(mask_metric(model, vals, cfg, dev))
+            row.update(mask_metric(eval_model, vals, cfg, dev))
             row.pop("val_kept_keypoints")
         key, sign = SELECTION_KEYS[cfg.val_select] if vals else ("val_loss", 1.0)
         best_before = min((sign * r[key] for r in rows if r.get(key) is not None), default=None)
@@ -247,10 +265,13 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequence
         rows.append(row)
         if info.is_main:
             payload = {"model_config": to_dict(cfg.model), "train_config": to_dict(cfg),
-                       "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+                       "state_dict": {k: v.detach().cpu() for k, v in eval_model.state_dict().items()},
                        "optimizer": opt.state_dict(), "epoch": epoch + 1, "log": rows,
                        "selection": key, "trained_on": train_records, "validated_on": val_records,
                        "label_quality": label_quality}
+            if avg is not None:
+                payload["train_state_dict"] = {k: v.detach().cpu() for k, v in model.state_dict().items()}
+                payload["average_updates"] = avg.updates
             blob = checkpoint_bytes(payload)
             atomic_write_bytes(out / CHECKPOINT, blob)
             if row["best"]:
@@ -265,7 +286,7 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequence
                          if vals else "") + ("  best" if row["best"] else ""))
     bar.close()
     ddp.barrier(info)
-    digest = weights_sha256(model)
+    digest = weights_sha256(eval_model)
     log.info("rank %d/%d: final weights sha256 %s", info.rank, info.world_size, digest)
     return TrainResult(out=out, rows=rows, weights_sha256=digest, world_size=info.world_size)
 

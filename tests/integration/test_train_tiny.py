@@ -71,6 +71,24 @@ def test_resume_with_mirroring_continues_exactly(seq, tmp_path):
     assert plain.weights_sha256 != straight.weights_sha256       # the mirrored windows did change the training
 
 
+def test_weight_average_is_saved_and_resumes_exactly(seq, tmp_path):
+    kw = {"weight_average": 0.9}
+    straight = train(_cfg(epochs=3, **kw), [seq], tmp_path / "s", progress=False, device="cpu")
+    train(_cfg(epochs=1, **kw), [seq], tmp_path / "r", progress=False, device="cpu")
+    resumed = train(_cfg(epochs=3, **kw), [seq], tmp_path / "r", resume=True, progress=False, device="cpu")
+    assert resumed.weights_sha256 == straight.weights_sha256
+    assert [r["val_loss"] for r in resumed.rows] == pytest.approx([r["val_loss"] for r in straight.rows])
+    ckpt = load_checkpoint(tmp_path / "s" / "checkpoint.pt")
+    # the saved weights (what run loads) are the average; the optimiser's raw weights lie beside them
+    assert weights_sha256(model_from_checkpoint(ckpt, tmp_path)) == straight.weights_sha256
+    raw = {**ckpt, "state_dict": ckpt["train_state_dict"]}
+    assert weights_sha256(model_from_checkpoint(raw, tmp_path)) != straight.weights_sha256
+    plain = train(_cfg(epochs=3), [seq], tmp_path / "p", progress=False, device="cpu")
+    # the optimiser's path is the same with and without the average: plain's weights are s's raw ones
+    assert weights_sha256(model_from_checkpoint(raw, tmp_path)) == plain.weights_sha256
+    assert "train_state_dict" not in load_checkpoint(tmp_path / "p" / "checkpoint.pt")
+
+
 def test_refusals(seq, tmp_path):
     run = tmp_path / "run"
     run.mkdir()

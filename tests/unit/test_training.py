@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from ldyno.data.sequence import CameraModel
+from ldyno.training.averaging import WeightAverage
 from ldyno.training.config import AugmentConfig, ConsistencyConfig, TrainConfig
 from ldyno.training.consistency import cell_labels, cell_targets, epipolar_error_px
 from ldyno.training.dataset import SequenceData, make_batch, photometric_augment, split_windows
@@ -225,3 +226,29 @@ def test_mirror_batch_mirrors_images_labels_and_motion_consistently():
         assert np.allclose((S @ X.T).T[:, 0] / X[:, 2], -x1[:, 0])
     assert mirror_batch(batch, torch.tensor([False, False])) is batch
 
+
+
+def test_weight_average_closed_form():
+    """avg_n = d_n·avg_{n−1} + (1 − d_n)·w_n with d_n = min(decay, (1 + n)/(10 + n)); integer buffers copied."""
+    net = torch.nn.Sequential(torch.nn.Linear(2, 1), torch.nn.BatchNorm1d(1))
+    with torch.no_grad():
+        net[0].weight.fill_(1.0)
+    avg = WeightAverage(net, decay=0.5)
+    expect, ws = 1.0, [3.0, -1.0, 5.0, 2.0]
+    for n, w in enumerate(ws):
+        d = min(0.5, (1 + n) / (10 + n))             # 0.1, 0.1818..., 0.25, 0.3077...
+        with torch.no_grad():
+            net[0].weight.fill_(w)
+            net[1].num_batches_tracked.fill_(7 + n)
+        avg.update(net)
+        expect = d * expect + (1 - d) * w
+        assert avg.state["0.weight"][0, 0].item() == pytest.approx(expect, abs=1e-6)
+    assert expect == pytest.approx(0.1 * 0.1818181818 * 0.25 * 0.3076923 * 1.0 + 0.9 * 0.1818181818 * 0.25
+                                   * 0.3076923 * 3 - 0.8181818 * 0.25 * 0.3076923 + 0.75 * 0.3076923 * 5
+                                   + 0.6923077 * 2, abs=1e-5)
+    assert avg.state["1.num_batches_tracked"].item() == 10 and avg.updates == 4
+    other = torch.nn.Sequential(torch.nn.Linear(2, 1), torch.nn.BatchNorm1d(1))
+    assert avg.copy_to(other)[0].weight[0, 0].item() == pytest.approx(expect, abs=1e-6)
+    assert net[0].weight[0, 0].item() == 2.0                # the trained weights are left alone
+    with pytest.raises(ValueError, match="decay"):
+        WeightAverage(net, decay=1.0)
