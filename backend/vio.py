@@ -47,6 +47,7 @@ Use::
 from __future__ import annotations
 
 import bisect
+import collections
 import dataclasses
 import logging
 import time
@@ -100,6 +101,13 @@ class VioConfig:
     direction_only_rot_sigma_rad: float = 0.5  # rotation sigma of a direction-only constraint (no rotation information)
     zupt_sigma_m_s: float = 0.01          # zero-velocity update: velocity prior sigma when a frame is stationary
     zupt_max_speed_m_s: float = 0.1       # … applied only while the predicted speed is below this
+    zupt_imu_sigmas: float = 0.0          # > 0: a frame is also stationary when, over the last zupt_imu_window_s, every
+                                          #   gyro and accel axis varies (std) by less than this many white-noise sigmas
+                                          #   (noise density · √rate): the IMU alone says "still", whatever moves in
+                                          #   the image; a vibrating rotorcraft never passes it; 0 = off
+    zupt_imu_window_s: float = 0.5        # … the span of IMU samples that test looks at; a still body also turns slower
+    zupt_imu_max_rate_rad_s: float = 0.01 #   than this (mean gyro − bias estimate: a steady turn has little variance)
+    zupt_imu_max_accel_m_s2: float = 0.1  #   and its mean specific force is within this of gravity's magnitude
     extrinsic_sigma: float = 1e-4         # sigma (rad, m) of the fixed body→camera link X(k)–C(k)
     init_rot_sigma_rad: float = 1e-3      # prior on the first orientation
     init_pos_sigma_m: float = 1e-3        # prior on the first position
@@ -241,6 +249,7 @@ class VioSmoother:
         self.resets = 0                       # numerical failures of the smoother (window restarted)
         self.refactorizations = 0             # Cholesky failures solved again with QR (nothing lost, no reset)
         self.zupts = 0                        # frames that received a zero-velocity update
+        self._imu_stats: collections.deque = collections.deque()   # (t_ns, n, Σx, Σx²) of each frame's IMU samples
         self._window_t0 = 0.0                 # start time (s) of the current window
         self._newest: dict[int, tuple] = {}   # state number → its value right after it was added
         self.frame_ms: list[float] = []       # wall time of each add_frame, ms
@@ -320,6 +329,8 @@ class VioSmoother:
             gtsam.noiseModel.Diagonal.Sigmas(bias_between_sigmas(self.noise, (t_ns - t_prev) * 1e-9))))
         graph.add(gtsam.BetweenFactorPose3(X(k), C(k), self._T_bc, self._link_noise))
         x_pred = self._pim.predict(x_prev, b_prev)
+        if self.config.zupt_imu_sigmas > 0:
+            stationary = self._imu_still(t_prev, t_ns, b_prev) or stationary
         ref = k - 1
         x_ref = x_prev
         if two_view is not None and two_view.ref_t_ns is not None and int(two_view.ref_t_ns) != t_prev:
@@ -726,6 +737,35 @@ class VioSmoother:
             nav, b = self._read(i)
             self._done[i] = (nav.pose().matrix(), nav.velocity(), b.gyroscope(), b.accelerometer())
             self._oldest += 1
+
+    def _imu_still(self, t_prev: int, t_ns: int, bias) -> bool:
+        """Whether the IMU samples of the last ``zupt_imu_window_s`` (up to ``t_ns``) vary by less than
+        ``zupt_imu_sigmas`` white-noise sigmas on every axis, with a mean turn rate (``bias`` removed) under
+        ``zupt_imu_max_rate_rad_s`` and a mean specific force within ``zupt_imu_max_accel_m_s2`` of gravity. A
+        constant velocity passes it too; ``zupt_max_speed_m_s`` keeps the update from stopping a moving body."""
+        cfg = self.config
+        sel = (self._imu_t > t_prev) & (self._imu_t <= t_ns)
+        x = np.concatenate([self._imu_g[sel], self._imu_a[sel]], 1)            # (n, 6)
+        self._imu_stats.append((t_prev, t_ns, len(x), x.sum(0), (x * x).sum(0)))
+        span_ns = int(cfg.zupt_imu_window_s * 1e9)
+        while self._imu_stats[0][0] < t_ns - span_ns:                         # frames that began before the span
+            self._imu_stats.popleft()
+            if not self._imu_stats:
+                return False
+        n = sum(e[2] for e in self._imu_stats)
+        covered_ns = t_ns - self._imu_stats[0][0]
+        if n < 3 or covered_ns < 0.8 * span_ns:
+            return False
+        m = sum(e[3] for e in self._imu_stats) / n
+        var = np.maximum(sum(e[4] for e in self._imu_stats) / n - m * m, 0.0)
+        rate_hz = n / (covered_ns * 1e-9)
+        white = np.array([self.noise.gyro_noise_density] * 3 + [self.noise.accel_noise_density] * 3) * np.sqrt(rate_hz)
+        if not np.all(np.sqrt(var) < cfg.zupt_imu_sigmas * white):
+            return False
+        rate = np.linalg.norm(m[:3] - bias.gyroscope())
+        force = np.linalg.norm(m[3:] - bias.accelerometer())
+        return bool(rate < cfg.zupt_imu_max_rate_rad_s
+                    and abs(force - self.noise.gravity_m_s2) < cfg.zupt_imu_max_accel_m_s2)
 
     def _samples(self) -> ImuSamples:
         return ImuSamples(self._imu_t, self._imu_g, self._imu_a)

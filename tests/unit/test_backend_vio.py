@@ -139,3 +139,25 @@ def test_batched_triangulation_recovers_known_points_and_rejects_bad_ones():
         assert q is not None and np.linalg.norm(q - p) < 1e-9
     assert out[6] is None and out[7] is None and out[8] is None
 
+
+
+@pytest.mark.parametrize("sigmas,vibration,expect", [(2.0, 1.0, 33), (0.0, 1.0, 0), (2.0, 20.0, 0)])
+def test_imu_stillness_gives_zero_velocity_updates_exactly_while_still(sigmas, vibration, expect):
+    """White noise at the data's densities for 2 s, then a turn: with zupt_imu_sigmas 2 the frames at 0.4–2.0 s
+    (the 0.5 s span must be 80 % covered; 33 frames at 20 Hz) are still, none after; off or under a vibration of 20×
+    the datasheet noise (a flying rotorcraft), none. The steady turn is caught by its mean rate."""
+    rng = np.random.default_rng(3)
+    t = np.arange(0, 3_000_000_001, 5_000_000, dtype=np.int64)
+    rate = 200.0
+    gyro = rng.normal(0, NOISE.gyro_noise_density * np.sqrt(rate) * vibration, (len(t), 3))
+    accel = rng.normal(0, NOISE.accel_noise_density * np.sqrt(rate) * vibration, (len(t), 3)) + [0, 0, 9.81]
+    moving = t > 2_000_000_000
+    gyro[moving, 2] += 0.05                        # a steady turn: after 0.5 s its variance is the noise's again
+    s = VioSmoother(VioConfig(zupt_imu_sigmas=sigmas), NOISE, T_BC)
+    s.add_imu(t, gyro, accel)
+    s.initialize_still(0)
+    for k in range(1, 60):
+        s.add_frame(k * 50_000_000, None)
+    assert s.zupts == expect
+    if expect:
+        assert np.linalg.norm(s.estimate().velocity[8:41], axis=1).max() < 5e-3
