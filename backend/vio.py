@@ -101,10 +101,11 @@ class VioConfig:
     direction_only_rot_sigma_rad: float = 0.5  # rotation sigma of a direction-only constraint (no rotation information)
     zupt_sigma_m_s: float = 0.01          # zero-velocity update: velocity prior sigma when a frame is stationary
     zupt_max_speed_m_s: float = 0.1       # … applied only while the predicted speed is below this
-    zupt_imu_sigmas: float = 0.0          # > 0: a frame is also stationary when, over the last zupt_imu_window_s, every
+    zupt_imu_sigmas: float = 2.0          # > 0: a frame is also stationary when, over the last zupt_imu_window_s, every
                                           #   gyro and accel axis varies (std) by less than this many white-noise sigmas
                                           #   (noise density · √rate): the IMU alone says "still", whatever moves in
-                                          #   the image; a vibrating rotorcraft never passes it; 0 = off
+                                          #   the image (V1_01's real IMU never comes below 3.6); 0 = off. Chosen on
+                                          #   validation seeds 200-202 (README "Zero-velocity updates from the IMU")
     zupt_imu_window_s: float = 0.5        # … the span of IMU samples that test looks at; a still body also turns slower
     zupt_imu_max_rate_rad_s: float = 0.01 #   than this (mean gyro − bias estimate: a steady turn has little variance)
     zupt_imu_max_accel_m_s2: float = 0.1  #   and its mean specific force is within this of gravity's magnitude

@@ -19,7 +19,10 @@ from ldyno.data.synthetic.motion import simulate_motion
 from ldyno.proxies import groundtruth_states
 
 # the start state is the ground truth (as for the IMU-only baseline): trust it
-GT_START = dict(init_accel_bias_sigma=1e-3, init_gyro_bias_sigma=1e-4, init_vel_sigma_m_s=1e-3)
+# and no zero-velocity update from the IMU: it would estimate the accelerometer bias afresh from the 2 s still start
+# (0.0030 instead of 0.0015 m/s² off at its end, seed 0), which the direction-only constraints (no scale) then integrate
+# (noisy test: 0.50 m instead of 0.32 m); nor does the IMU-only baseline get one
+GT_START = dict(init_accel_bias_sigma=1e-3, init_gyro_bias_sigma=1e-4, init_vel_sigma_m_s=1e-3, zupt_imu_sigmas=0.0)
 
 
 @pytest.fixture(scope="module")
