@@ -250,7 +250,7 @@ class VioSmoother:
         self.resets = 0                       # numerical failures of the smoother (window restarted)
         self.refactorizations = 0             # Cholesky failures solved again with QR (nothing lost, no reset)
         self.zupts = 0                        # frames that received a zero-velocity update
-        self._imu_stats: collections.deque = collections.deque()   # (t_ns, n, Σx, Σx²) of each frame's IMU samples
+        self._imu_stats: collections.deque = collections.deque()   # (t_prev, t_ns, n, Σx, Σx²) per frame interval
         self._window_t0 = 0.0                 # start time (s) of the current window
         self._newest: dict[int, tuple] = {}   # state number → its value right after it was added
         self.frame_ms: list[float] = []       # wall time of each add_frame, ms

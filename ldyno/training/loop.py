@@ -65,6 +65,10 @@ def _prepare_out(out: Path, cfg: TrainConfig, resume: bool, force: bool, info: d
     if resume:
         ckpt = load_checkpoint(out / CHECKPOINT)
         saved = ckpt.get("train_config") or {}
+        try:        # keys added to TrainConfig since the run was started take their defaults
+            saved = to_dict(merge(TrainConfig(), saved, source=str(out / CHECKPOINT)))
+        except InputError:
+            pass    # a key that no longer exists: the comparison below names it
         mine = {k: v for k, v in to_dict(cfg).items() if k not in RESUMABLE_KEYS}
         diff = config_differences({k: v for k, v in saved.items() if k not in RESUMABLE_KEYS}, mine)
         if diff:

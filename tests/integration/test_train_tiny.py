@@ -61,6 +61,19 @@ def test_resume_continues_exactly(seq, tmp_path):
         train(_cfg(epochs=3), [seq], tmp_path / "r", resume=True, progress=False, device="cpu")
 
 
+def test_resume_of_a_run_saved_before_a_config_key_existed(seq, tmp_path):
+    """A key added to TrainConfig later (here weight_average) takes its default for the saved run: resume works."""
+    import torch
+    straight = train(_cfg(epochs=2), [seq], tmp_path / "s", progress=False, device="cpu")
+    train(_cfg(epochs=1), [seq], tmp_path / "r", progress=False, device="cpu")
+    path = tmp_path / "r" / "checkpoint.pt"
+    ckpt = load_checkpoint(path)
+    del ckpt["train_config"]["weight_average"]
+    torch.save(ckpt, path)
+    resumed = train(_cfg(epochs=2), [seq], tmp_path / "r", resume=True, progress=False, device="cpu")
+    assert resumed.weights_sha256 == straight.weights_sha256
+
+
 def test_resume_with_mirroring_continues_exactly(seq, tmp_path):
     kw = {"augment": {"hflip": 0.5}}
     straight = train(_cfg(epochs=3, **kw), [seq], tmp_path / "s", progress=False, device="cpu")
