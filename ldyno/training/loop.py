@@ -195,8 +195,7 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequence
         rows = list(ckpt.get("log", []))
         start = int(ckpt["epoch"])
         if cfg.weight_average > 0:       # the checkpoint's state_dict is the average; the raw weights lie beside it
-            avg = WeightAverage(model, cfg.weight_average, int(ckpt["average_updates"]),
-                                {k: v.to(dev) for k, v in ckpt["state_dict"].items()})
+            avg = WeightAverage(model, cfg.weight_average, int(ckpt["average_updates"]), ckpt["state_dict"])
             model.load_state_dict(ckpt["train_state_dict"])
     elif cfg.weight_average > 0:
         avg = WeightAverage(model, cfg.weight_average)
