@@ -7,7 +7,7 @@ runs full then masked, so machine noise hits both alike. Masks (one per frame, u
 ``"smooth"`` — a learned-style block mask (seeded random scores smoothed over the cell grid, so the
 kept cells form a few coherent regions, as an attention map does) or ``"random"`` — the random block
 control (fragmented: the detectors cannot crop and only the smaller keypoint budget saves time).
-The budget is the config's (default proportional). Torch/OpenCV thread counts are the caller's.
+The budget is the config's (default fixed). Torch/OpenCV thread counts are the caller's.
 """
 
 from __future__ import annotations

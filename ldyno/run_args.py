@@ -31,7 +31,8 @@ def add_run_arguments(p: argparse.ArgumentParser, *, single: bool = True) -> Non
     p.add_argument("--sequence", default=None, help="sequence name under $LDYNO_DATA/<dataset>/ when --path is omitted")
     p.add_argument("--keep-ratio", type=float, default=None, help="kept fraction of the image area (default 0.51)")
     p.add_argument("--budget", choices=["proportional", "fixed"], default=None,
-                   help="keypoint budget under a mask: proportional to the kept area (default) or fixed")
+                   help="keypoint budget under a mask: fixed (max-keypoints inside the mask; default) or proportional to "
+                        "the kept area")
     p.add_argument("--max-keypoints", type=int, default=None, help="keypoints over the full image (default 1000)")
     p.add_argument("--scale", choices=["groundtruth", "none"], default=None,
                    help="vo backend: translation scale from ground truth (default) or none (Sim(3) alignment)")

@@ -6,7 +6,7 @@ over repeats with sibling ``_min`` / ``_max`` keys:
 * ``render_fps`` — synthetic render + PNG encode frames/s (:func:`render_benchmark`, 1 OpenCV thread);
 * ``frontend_ms`` — per detector, ms per frame of the frontend as :func:`ldyno.pipeline.run_sequence`
   times it (detect + mutual-NN matching + undistortion + two-view RANSAC against the previous frame)
-  over the full image and under a 0.51 block mask (proportional budget; one spatially smooth random block
+  over the full image and under a 0.51 block mask (the default budget; one spatially smooth random block
   mask per repeat, standing in for an attention mask, fixed over its frames), full and masked interleaved
   frame by frame (alternating which goes first) so that machine noise hits both alike; ``ratio`` is
   the median of the per-frame masked/full ratios; ``detect_*`` the detection part alone;

@@ -1,5 +1,6 @@
-"""The random control (``--mask random``) is fair: one seeded block draw held for the whole run, so it keeps
-about its area's share of the full image's inliers (a mask redrawn every frame kept 0.24 at keep 0.51)."""
+"""The random control (``--mask random``) is fair: one seeded block draw held for the whole run, so under the
+proportional budget it keeps about its area's share of the full image's inliers (a mask redrawn every frame kept
+0.24 at keep 0.51), and under the default fixed budget most of them."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import numpy as np
 import pytest
 
 from ldyno.data import open_sequence
+from frontend.detectors import DetectorConfig
 from ldyno.pipeline import RunConfig, run_sequence
 
 KEEP = 0.51
@@ -18,9 +20,11 @@ KEEP = 0.51
 
 @pytest.fixture(scope="module")
 def vo_runs(synth_short):
-    """ORB two-view runs (``--backend vo``) on the short synthetic sequence: full image and random seeds 0–2."""
+    """ORB two-view runs (``--backend vo``) on the short synthetic sequence: full image and random seeds 0–2,
+    under the proportional keypoint budget (the same keypoint density as the full image)."""
     seq = open_sequence("synthetic", synth_short)
-    base = RunConfig(dataset="synthetic", path=str(synth_short), backend="vo", mask="none", keep_ratio=KEEP)
+    base = RunConfig(dataset="synthetic", path=str(synth_short), backend="vo", mask="none", keep_ratio=KEEP,
+                     detectors=DetectorConfig(budget="proportional"))
     full = run_sequence(seq, base, progress=False)
     rand = {s: run_sequence(seq, dataclasses.replace(base, mask="random", seed=s), progress=False) for s in (0, 1, 2)}
     return full, rand
@@ -35,6 +39,19 @@ def test_random_mask_keeps_its_area_share_of_inliers(vo_runs):
     assert float(np.median(shares)) == pytest.approx(KEEP, abs=0.05)
     for r in rand.values():
         assert r.record["search_space_ratio"] == pytest.approx(KEEP, abs=0.01)
+
+
+def test_random_mask_under_the_default_fixed_budget_keeps_most_inliers(synth_short):
+    """With the default budget (all max_keypoints inside the mask) a held random draw keeps far more than its
+    area share: measured 0.829 / 0.812 / 0.852 of the full image's inliers for seeds 0–2 (481.1 per pair)."""
+    seq = open_sequence("synthetic", synth_short)
+    base = RunConfig(dataset="synthetic", path=str(synth_short), backend="vo", mask="none", keep_ratio=KEEP)
+    assert base.detectors.budget == "fixed"
+    full = run_sequence(seq, base, progress=False).record["inliers_mean"]
+    shares = [run_sequence(seq, dataclasses.replace(base, mask="random", seed=s), progress=False).record["inliers_mean"]
+              / full for s in (0, 1)]
+    for s, r in enumerate(shares):
+        assert 0.75 <= r <= 0.92, (s, r)
 
 
 def test_random_mask_is_one_draw_per_seed(vo_runs, synth_short):

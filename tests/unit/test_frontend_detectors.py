@@ -1,5 +1,6 @@
 """frontend.detectors on the real EuRoC slice: every detector, mask containment, budgets, SuperPoint loading."""
 
+import dataclasses
 from pathlib import Path
 
 import cv2
@@ -51,13 +52,17 @@ def test_every_detector_runs_and_respects_the_mask(name, frame):
         f = det.detect(frame, m)
         assert len(f) > 10, kind
         assert in_mask(f.keypoints_px, m).all(), f"{name}: keypoint outside the {kind} mask"
-        assert len(f) <= keypoint_budget(CFG.max_keypoints, m.mean(), "proportional")
-
-
-def test_fixed_budget_allows_the_full_count(frame):
+        assert len(f) <= keypoint_budget(CFG.max_keypoints, m.mean(), CFG.budget) == CFG.max_keypoints
     m = _masks(frame.shape)["half"]
-    prop = create_detector("orb").detect(frame, m)
-    fixed = create_detector("orb", DetectorConfig(budget="fixed")).detect(frame, m)
+    prop = create_detector(name, dataclasses.replace(CFG, budget="proportional")).detect(frame, m)
+    assert 10 < len(prop) <= keypoint_budget(CFG.max_keypoints, m.mean(), "proportional")
+    assert in_mask(prop.keypoints_px, m).all()
+
+
+def test_default_fixed_budget_allows_the_full_count(frame):
+    m = _masks(frame.shape)["half"]
+    prop = create_detector("orb", DetectorConfig(budget="proportional")).detect(frame, m)
+    fixed = create_detector("orb").detect(frame, m)                  # the default budget
     assert len(prop) <= 500 and len(fixed) > 700 and in_mask(fixed.keypoints_px, m).all()
     assert len(create_detector("orb").detect(frame, None, max_keypoints=200)) == 200
 
@@ -140,5 +145,5 @@ def test_bench_time_detectors_shape(frame):
     for name in ("orb", "fast"):
         rec = out[name]
         assert rec["full"] > 0 and rec["masked"] > 0 and rec["full_min"] <= rec["full"] <= rec["full_max"]
-        assert rec["keypoints_masked"] < rec["keypoints_full"]
+        assert 0 < rec["keypoints_masked"] <= rec["keypoints_full"]
         assert abs(rec["mask_kept_ratio"] - 0.51) <= 0.02

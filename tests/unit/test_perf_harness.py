@@ -57,7 +57,7 @@ def test_quick_json_frontend_and_machine(quick_json):
     for name, d in r["frontend_ms"].items():
         for key in FRONT_KEYS:
             assert _positive(d[key]), (name, key, d[key])
-        assert d["keypoints_masked"] < d["keypoints_full"]          # proportional budget under a 0.51 mask
+        assert 0 < d["keypoints_masked"] <= d["keypoints_full"]     # the fixed budget: at most the full count
         assert abs(d["mask_kept_ratio"] - 0.51) < 0.05
         assert d["ratio_min"] <= d["ratio"] <= d["ratio_max"]
     m = r["machine"]
