@@ -126,10 +126,9 @@ class RunConfig:
             raise InputError(f"opencv_threads must be >= 1 or null, got {self.opencv_threads}")
         if self.track_keep_ratio is not None and not 0.0 < self.track_keep_ratio <= 1.0:
             raise InputError(f"track_keep_ratio must be in (0, 1] or null, got {self.track_keep_ratio}")
-        if isinstance(self.attention_min_frames, bool) or self.attention_min_frames < 1:
-            raise InputError(f"attention_min_frames must be an integer >= 1, got {self.attention_min_frames}")
-        if not 0.0 <= self.attention_smoothing < 1.0:
-            raise InputError(f"attention_smoothing must be in [0, 1), got {self.attention_smoothing}")
+        from ldyno.model.config import check_temporal_rule
+        check_temporal_rule(self.attention_smoothing, self.attention_min_frames,
+                            ("attention_smoothing", "attention_min_frames"))
         if self.max_frames is not None and self.max_frames < 2:
             raise InputError(f"max_frames must be at least 2, got {self.max_frames}")
         return self

@@ -18,7 +18,7 @@ import torch
 
 from ldyno.errors import InputError
 from ldyno.model.checkpoint import load_checkpoint, model_from_checkpoint
-from ldyno.model.config import ModelConfig
+from ldyno.model.config import ModelConfig, check_temporal_rule
 from ldyno.model.net import LdynoNet
 
 MAX_ASPECT_MISMATCH = 0.1   # relative difference of width/height ratios beyond which a frame is refused
@@ -42,10 +42,7 @@ class TemporalScoreFilter:
     """
 
     def __init__(self, smoothing: float = 0.0, min_frames: int = 1, source: str = "attention"):
-        if not 0.0 <= smoothing < 1.0:
-            raise InputError(f"attention smoothing must be in [0, 1), got {smoothing}", source)
-        if isinstance(min_frames, bool) or not isinstance(min_frames, int) or min_frames < 1:
-            raise InputError(f"attention min_frames must be an integer >= 1, got {min_frames!r}", source)
+        check_temporal_rule(smoothing, min_frames, ("attention smoothing", "attention min_frames"), source)
         self.smoothing = smoothing
         self.min_frames = min_frames
         self._prev: np.ndarray | None = None

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from ldyno.model.config import ModelConfig
+from ldyno.model.config import ModelConfig, check_temporal_rule
 
 
 @dataclass(frozen=True)
@@ -94,10 +94,9 @@ class TrainConfig:
             raise InputError(f"train.consistency.label_gaps must be distinct integers >= 1, got {list(gaps)}")
         if self.consistency.inconsistent_cell_count < 0:
             raise InputError("train.consistency.inconsistent_cell_count must be >= 0")
-        if not 0.0 < self.val_keep_ratio <= 1.0 or not 0.0 <= self.val_smoothing < 1.0:
-            raise InputError("train.val_keep_ratio must be in (0, 1] and train.val_smoothing in [0, 1)")
-        if self.val_min_frames < 1:
-            raise InputError(f"train.val_min_frames must be >= 1, got {self.val_min_frames}")
+        if not 0.0 < self.val_keep_ratio <= 1.0:
+            raise InputError(f"train.val_keep_ratio must be in (0, 1], got {self.val_keep_ratio}")
+        check_temporal_rule(self.val_smoothing, self.val_min_frames, ("train.val_smoothing", "train.val_min_frames"))
         if not 0.0 <= self.weight_average < 1.0:
             raise InputError(f"train.weight_average must be in [0, 1), got {self.weight_average}")
         if not 0.0 <= self.lr_min_ratio <= 1.0:

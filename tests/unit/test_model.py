@@ -146,6 +146,25 @@ def test_temporal_filter_smooths_first_then_takes_the_minimum():
             TemporalScoreFilter(min_frames=bad)
 
 
+@pytest.mark.parametrize("smoothing, min_frames, bad_key", [(1.0, 5, 0), (-0.1, 5, 0), (True, 5, 0), (0.5, 0, 1),
+                                                            (0.5, 2.5, 1), (0.5, True, 1)])
+def test_the_temporal_rule_is_checked_alike_by_run_train_and_the_filter(smoothing, min_frames, bad_key):
+    """One range check for the three places that configure the temporal rule; each error names its own key."""
+    from ldyno.pipeline import RunConfig
+    from ldyno.training.config import TrainConfig
+    cases = [(lambda: TemporalScoreFilter(smoothing, min_frames), ("attention smoothing", "attention min_frames")),
+             (lambda: RunConfig(attention_smoothing=smoothing, attention_min_frames=min_frames).validate(),
+              ("attention_smoothing", "attention_min_frames")),
+             (lambda: TrainConfig(val_smoothing=smoothing, val_min_frames=min_frames).validate(),
+              ("train.val_smoothing", "train.val_min_frames"))]
+    for make, keys in cases:
+        with pytest.raises(InputError, match=keys[bad_key]):
+            make()
+    TemporalScoreFilter(0.5, 5)
+    RunConfig(attention_smoothing=0.5, attention_min_frames=5).validate()
+    TrainConfig(val_smoothing=0.5, val_min_frames=5).validate()
+
+
 def test_scorer_applies_the_temporal_minimum():
     torch.manual_seed(0)
     model = LdynoNet(TINY)
