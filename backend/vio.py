@@ -108,7 +108,9 @@ class VioConfig:
                                           #   validation seeds 200-202 (README "Zero-velocity updates from the IMU")
     zupt_imu_window_s: float = 0.5        # … the span of IMU samples that test looks at; a still body also turns slower
     zupt_imu_max_rate_rad_s: float = 0.01 #   than this (mean gyro − bias estimate: a steady turn has little variance)
-    zupt_imu_max_accel_m_s2: float = 0.1  #   and its mean specific force is within this of gravity's magnitude
+    zupt_imu_max_accel_m_s2: float = 0.1  #   and the newest frame interval's mean specific force is within this of the
+                                          #   gravity vector the predicted attitude expects (a magnitude test over the
+                                          #   span, before session 22, let gentle take-offs through for 3 frames)
     extrinsic_sigma: float = 1e-4         # sigma (rad, m) of the fixed body→camera link X(k)–C(k)
     init_rot_sigma_rad: float = 1e-3      # prior on the first orientation
     init_pos_sigma_m: float = 1e-3        # prior on the first position
@@ -223,6 +225,7 @@ class VioSmoother:
             gyro_random_walk=noise.gyro_random_walk * config.gyro_walk_scale,
             accel_random_walk=noise.accel_random_walk * config.accel_walk_scale)
         self._T_bc = gtsam.Pose3(check_pose(T_body_cam, "T_body_cam"))
+        self._R_body_imu = np.eye(3) if T_body_imu is None else np.asarray(T_body_imu, float)[:3, :3]
         self._pim = gtsam.PreintegratedImuMeasurements(make_params(noise, T_body_imu),
                                                        gtsam.imuBias.ConstantBias())
         self._isam_params = _isam2_params(config, config.factorization)
@@ -331,7 +334,7 @@ class VioSmoother:
         graph.add(gtsam.BetweenFactorPose3(X(k), C(k), self._T_bc, self._link_noise))
         x_pred = self._pim.predict(x_prev, b_prev)
         if self.config.zupt_imu_sigmas > 0:
-            stationary = self._imu_still(t_prev, t_ns, b_prev) or stationary
+            stationary = self._imu_still(t_prev, t_ns, b_prev, x_pred.pose().rotation().matrix()) or stationary
         ref = k - 1
         x_ref = x_prev
         if two_view is not None and two_view.ref_t_ns is not None and int(two_view.ref_t_ns) != t_prev:
@@ -739,15 +742,23 @@ class VioSmoother:
             self._done[i] = (nav.pose().matrix(), nav.velocity(), b.gyroscope(), b.accelerometer())
             self._oldest += 1
 
-    def _imu_still(self, t_prev: int, t_ns: int, bias) -> bool:
+    def _imu_still(self, t_prev: int, t_ns: int, bias, R_world_body: np.ndarray) -> bool:
         """Whether the IMU samples of the last ``zupt_imu_window_s`` (up to ``t_ns``) vary by less than
         ``zupt_imu_sigmas`` white-noise sigmas on every axis, with a mean turn rate (``bias`` removed) under
-        ``zupt_imu_max_rate_rad_s`` and a mean specific force within ``zupt_imu_max_accel_m_s2`` of gravity. A
-        constant velocity passes it too; ``zupt_max_speed_m_s`` keeps the update from stopping a moving body."""
+        ``zupt_imu_max_rate_rad_s``, and the newest frame interval's mean specific force (bias removed) within
+        ``zupt_imu_max_accel_m_s2`` of the gravity the predicted attitude ``R_world_body`` expects: a vector test,
+        so a gentle horizontal acceleration fails it at once (a test of the force's magnitude over the span passed
+        it, and the spread grows slowly). A constant velocity passes it too; ``zupt_max_speed_m_s`` keeps the update
+        from stopping a moving body."""
         cfg = self.config
         sel = (self._imu_t > t_prev) & (self._imu_t <= t_ns)
         x = np.concatenate([self._imu_g[sel], self._imu_a[sel]], 1)            # (n, 6)
         self._imu_stats.append((t_prev, t_ns, len(x), x.sum(0), (x * x).sum(0)))
+        if len(x) == 0:
+            return False
+        R_world_imu = np.asarray(R_world_body) @ self._R_body_imu              # the samples are in the IMU frame
+        f_expected = R_world_imu.T @ np.array([0.0, 0.0, self.noise.gravity_m_s2])
+        f_newest = x[:, 3:].mean(0) - bias.accelerometer()
         span_ns = int(cfg.zupt_imu_window_s * 1e9)
         while self._imu_stats[0][0] < t_ns - span_ns:                         # frames that began before the span
             self._imu_stats.popleft()
@@ -764,9 +775,8 @@ class VioSmoother:
         if not np.all(np.sqrt(var) < cfg.zupt_imu_sigmas * white):
             return False
         rate = np.linalg.norm(m[:3] - bias.gyroscope())
-        force = np.linalg.norm(m[3:] - bias.accelerometer())
         return bool(rate < cfg.zupt_imu_max_rate_rad_s
-                    and abs(force - self.noise.gravity_m_s2) < cfg.zupt_imu_max_accel_m_s2)
+                    and np.linalg.norm(f_newest - f_expected) < cfg.zupt_imu_max_accel_m_s2)
 
     def _samples(self) -> ImuSamples:
         return ImuSamples(self._imu_t, self._imu_g, self._imu_a)

@@ -161,3 +161,28 @@ def test_imu_stillness_gives_zero_velocity_updates_exactly_while_still(sigmas, v
     assert s.zupts == expect
     if expect:
         assert np.linalg.norm(s.estimate().velocity[8:41], axis=1).max() < 5e-3
+
+
+def test_imu_stillness_ends_at_a_gentle_take_off():
+    """Still for 2 s, then a constant horizontal acceleration of 0.12 m/s² (a gentle take-off). Its spread comes
+    back to the noise's once the 0.5 s span is all motion, and the force's magnitude changes by 0.7 mm/s², so only
+    the vector test against the predicted attitude's gravity sees it: zero-velocity updates on the 33 still frames
+    (0.4–2.0 s) and on none of the 20 moving ones. The magnitude test of session 21 let 14 of them through (2.05,
+    2.1 and 2.45–3.0 s), at true speeds up to 0.12 m/s: each update held the estimate below the 0.1 m/s cut-off."""
+    rng = np.random.default_rng(4)
+    t = np.arange(0, 3_000_000_001, 5_000_000, dtype=np.int64)
+    rate = 200.0
+    gyro = rng.normal(0, NOISE.gyro_noise_density * np.sqrt(rate), (len(t), 3))
+    accel = rng.normal(0, NOISE.accel_noise_density * np.sqrt(rate), (len(t), 3)) + [0, 0, 9.81]
+    accel[t > 2_000_000_000, 0] += 0.12
+    s = VioSmoother(VioConfig(zupt_imu_sigmas=2.0), NOISE, T_BC)
+    s.add_imu(t, gyro, accel)
+    s.initialize_still(0)
+    zupts = []
+    for k in range(1, 61):
+        before = s.zupts
+        s.add_frame(k * 50_000_000, None)
+        zupts.append(s.zupts > before)
+    frames_s = np.arange(1, 61) * 0.05
+    assert sum(zupts) == 33
+    assert not any(z for z, f in zip(zupts, frames_s) if f > 2.0 + 1e-9)
