@@ -756,9 +756,6 @@ class VioSmoother:
         self._imu_stats.append((t_prev, t_ns, len(x), x.sum(0), (x * x).sum(0)))
         if len(x) == 0:
             return False
-        R_world_imu = np.asarray(R_world_body) @ self._R_body_imu              # the samples are in the IMU frame
-        f_expected = R_world_imu.T @ np.array([0.0, 0.0, self.noise.gravity_m_s2])
-        f_newest = x[:, 3:].mean(0) - bias.accelerometer()
         span_ns = int(cfg.zupt_imu_window_s * 1e9)
         while self._imu_stats[0][0] < t_ns - span_ns:                         # frames that began before the span
             self._imu_stats.popleft()
@@ -774,9 +771,12 @@ class VioSmoother:
         white = np.array([self.noise.gyro_noise_density] * 3 + [self.noise.accel_noise_density] * 3) * np.sqrt(rate_hz)
         if not np.all(np.sqrt(var) < cfg.zupt_imu_sigmas * white):
             return False
-        rate = np.linalg.norm(m[:3] - bias.gyroscope())
-        return bool(rate < cfg.zupt_imu_max_rate_rad_s
-                    and np.linalg.norm(f_newest - f_expected) < cfg.zupt_imu_max_accel_m_s2)
+        if not np.linalg.norm(m[:3] - bias.gyroscope()) < cfg.zupt_imu_max_rate_rad_s:
+            return False
+        R_world_imu = np.asarray(R_world_body) @ self._R_body_imu              # the samples are in the IMU frame
+        f_expected = self.noise.gravity_m_s2 * R_world_imu[2]                  # R_world_imu.T @ (0, 0, g)
+        f_newest = x[:, 3:].mean(0) - bias.accelerometer()
+        return bool(np.linalg.norm(f_newest - f_expected) < cfg.zupt_imu_max_accel_m_s2)
 
     def _samples(self) -> ImuSamples:
         return ImuSamples(self._imu_t, self._imu_g, self._imu_a)

@@ -29,6 +29,7 @@ from frontend.geometry import GeometryConfig
 from frontend.tracking import KltConfig
 from ldyno.data import Sequence, open_sequence
 from ldyno.data.rosbag import BagConfig
+from ldyno.model.config import check_temporal_rule
 from ldyno.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -126,7 +127,6 @@ class RunConfig:
             raise InputError(f"opencv_threads must be >= 1 or null, got {self.opencv_threads}")
         if self.track_keep_ratio is not None and not 0.0 < self.track_keep_ratio <= 1.0:
             raise InputError(f"track_keep_ratio must be in (0, 1] or null, got {self.track_keep_ratio}")
-        from ldyno.model.config import check_temporal_rule
         check_temporal_rule(self.attention_smoothing, self.attention_min_frames,
                             ("attention_smoothing", "attention_min_frames"))
         if self.max_frames is not None and self.max_frames < 2:

@@ -49,8 +49,7 @@ class ModelConfig:
         return self
 
 
-def check_temporal_rule(smoothing: float, min_frames: int, keys: tuple[str, str] = ("smoothing", "min_frames"),
-                        source=None) -> None:
+def check_temporal_rule(smoothing: float, min_frames: int, keys: tuple[str, str], source=None) -> None:
     """The one range check of the attention scores' temporal rule (:class:`ldyno.model.inference.TemporalScoreFilter`),
     wherever it is configured (``run``'s ``attention_*``, ``train``'s ``val_*``): an EMA weight in [0, 1) and a
     minimum over an integer ≥ 1 frames. ``keys`` name the two settings in the error."""

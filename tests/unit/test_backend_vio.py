@@ -141,21 +141,32 @@ def test_batched_triangulation_recovers_known_points_and_rejects_bad_ones():
 
 
 
+def _still_imu(seed: int, vibration: float = 1.0):
+    """3 s of 200 Hz IMU samples of a body at rest: white noise at the data's densities (× ``vibration``) on gravity."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0, 3_000_000_001, 5_000_000, dtype=np.int64)
+    rate = 200.0
+    gyro = rng.normal(0, NOISE.gyro_noise_density * np.sqrt(rate) * vibration, (len(t), 3))
+    accel = rng.normal(0, NOISE.accel_noise_density * np.sqrt(rate) * vibration, (len(t), 3)) + [0, 0, 9.81]
+    return t, gyro, accel
+
+
+def _still_started(sigmas: float, t, gyro, accel) -> VioSmoother:
+    """A smoother with those samples, started from the still start at t = 0."""
+    s = VioSmoother(VioConfig(zupt_imu_sigmas=sigmas), NOISE, T_BC)
+    s.add_imu(t, gyro, accel)
+    s.initialize_still(0)
+    return s
+
+
 @pytest.mark.parametrize("sigmas,vibration,expect", [(2.0, 1.0, 33), (0.0, 1.0, 0), (2.0, 20.0, 0)])
 def test_imu_stillness_gives_zero_velocity_updates_exactly_while_still(sigmas, vibration, expect):
     """White noise at the data's densities for 2 s, then a turn: with zupt_imu_sigmas 2 the frames at 0.4–2.0 s
     (the 0.5 s span must be 80 % covered; 33 frames at 20 Hz) are still, none after; off or under a vibration of 20×
     the datasheet noise (a flying rotorcraft), none. The steady turn is caught by its mean rate."""
-    rng = np.random.default_rng(3)
-    t = np.arange(0, 3_000_000_001, 5_000_000, dtype=np.int64)
-    rate = 200.0
-    gyro = rng.normal(0, NOISE.gyro_noise_density * np.sqrt(rate) * vibration, (len(t), 3))
-    accel = rng.normal(0, NOISE.accel_noise_density * np.sqrt(rate) * vibration, (len(t), 3)) + [0, 0, 9.81]
-    moving = t > 2_000_000_000
-    gyro[moving, 2] += 0.05                        # a steady turn: after 0.5 s its variance is the noise's again
-    s = VioSmoother(VioConfig(zupt_imu_sigmas=sigmas), NOISE, T_BC)
-    s.add_imu(t, gyro, accel)
-    s.initialize_still(0)
+    t, gyro, accel = _still_imu(3, vibration)
+    gyro[t > 2_000_000_000, 2] += 0.05             # a steady turn: after 0.5 s its variance is the noise's again
+    s = _still_started(sigmas, t, gyro, accel)
     for k in range(1, 60):
         s.add_frame(k * 50_000_000, None)
     assert s.zupts == expect
@@ -169,15 +180,9 @@ def test_imu_stillness_ends_at_a_gentle_take_off():
     the vector test against the predicted attitude's gravity sees it: zero-velocity updates on the 33 still frames
     (0.4–2.0 s) and on none of the 20 moving ones. The magnitude test of session 21 let 14 of them through (2.05,
     2.1 and 2.45–3.0 s), at true speeds up to 0.12 m/s: each update held the estimate below the 0.1 m/s cut-off."""
-    rng = np.random.default_rng(4)
-    t = np.arange(0, 3_000_000_001, 5_000_000, dtype=np.int64)
-    rate = 200.0
-    gyro = rng.normal(0, NOISE.gyro_noise_density * np.sqrt(rate), (len(t), 3))
-    accel = rng.normal(0, NOISE.accel_noise_density * np.sqrt(rate), (len(t), 3)) + [0, 0, 9.81]
+    t, gyro, accel = _still_imu(4)
     accel[t > 2_000_000_000, 0] += 0.12
-    s = VioSmoother(VioConfig(zupt_imu_sigmas=2.0), NOISE, T_BC)
-    s.add_imu(t, gyro, accel)
-    s.initialize_still(0)
+    s = _still_started(2.0, t, gyro, accel)
     zupts = []
     for k in range(1, 61):
         before = s.zupts
