@@ -21,7 +21,7 @@ Start state of each window (rotation, velocity, biases):
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -187,20 +187,12 @@ def sequence_proxies(seq: Sequence, *, window_s: float | None = None, init: str 
                     cov_body=w.cov_body, rel6_cam=rel6(w.T_cam0_cam1))
 
 
-PROXY_VIO_OVERRIDES = {"zupt_imu_sigmas": 0.0}
-"""VioConfig keys the proxies' estimator keeps at their value of the shipped checkpoint's training, where ``run``'s
-default has moved on since: the IMU-only zero-velocity update (session 21) would change the start states of every
-still start, and with them the weights the documented training command gives. Empty this (and retrain) to train
-on the current estimator."""
-
-
 def vio_estimate_config():
     """The :class:`~ldyno.pipeline.RunConfig` of :func:`vio_estimate`: full image, ORB, VIO, init auto, the rest
-    the defaults but for :data:`PROXY_VIO_OVERRIDES` (so a changed default changes the estimate; caches key on
-    this config)."""
+    ``run``'s defaults (so a changed default changes the estimate, and with it the proxies, the labels and the
+    weights the documented training command gives; caches key on this config)."""
     from ldyno.pipeline import RunConfig
-    cfg = RunConfig(mask="none", backend="vio", init="auto")
-    return replace(cfg, vio=replace(cfg.vio, **PROXY_VIO_OVERRIDES))
+    return RunConfig(mask="none", backend="vio", init="auto")
 
 
 def vio_estimate(seq: Sequence, progress: bool = False) -> NavStateArrays:
