@@ -7,6 +7,10 @@ augment:
   hflip: 0.5              # half the windows mirrored left-right (frames, cell labels and pose targets)
 consistency:
   label_gaps: [8]         # chosen on validation seed 200: label recall 0.49 vs 0.36 at gap 4, precision 0.74 both
+  inconsistent_cell_count: 2  # a cell with >= 2 inconsistent matches is labelled inconsistent outright (target 0),
+                          #   so moving objects rank below textureless cells (validation informedness 0.514 vs 0.482
+                          #   without, same proxies; vo bench seeds 200-209, dynamic kp ratio vs random: 0.425 vs
+                          #   0.480 for the session-20 checkpoint)
   unlabelled_target: 0.25 # cells without matches rank below static textured ones (0.5: the mask kept textureless
                           #   cells; validation informedness 0.373 at 0.25 vs 0.287 at 0.5)
 model:                    # twice the default input resolution, the same 15×24 cell grid and about the same cost

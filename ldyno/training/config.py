@@ -39,8 +39,8 @@ class ConsistencyConfig:
     inconsistent_cell_count: int = 0  # ≥ 1: a cell with at least this many inconsistent matches (all gaps together)
                                       #   is labelled inconsistent outright (target 0), as a moving object's cell also
                                       #   holds matches that happen to look consistent; 0 = off (target = consistent
-                                      #   share). With label_gaps (8, 12, 16) and 2 the mask avoided more moving
-                                      #   objects but kept fewer static features (checkpoint README): not shipped
+                                      #   share). The shipped checkpoint uses 2 with label_gaps (8,): its mask
+                                      #   ranks moving objects below textureless cells (checkpoint README)
     inconsistent_weight: float = 4.0  # BCE weight of a fully inconsistent cell (linear in 1 − target from 1):
                                       # moving objects look consistent in some pairs, so their evidence counts more
 
