@@ -54,6 +54,20 @@ def test_random_mask_under_the_default_fixed_budget_keeps_most_inliers(synth_sho
         assert 0.75 <= r <= 0.92, (s, r)
 
 
+def test_shipped_mask_avoids_moving_objects_better_than_the_held_random_draw(synth_short):
+    """The shipped checkpoint against the fair control, scored by the renderer's dynamic masks and the depth +
+    ground-truth outlier labels (seed 11 lies outside every split, so nothing was chosen on it), default budget.
+    Measured: share of keypoints on moving objects 0.196 learned vs 0.520 random (ratio 0.377; the session-20
+    checkpoint 0.541; the same network untrained 0.825); true outlier ratio 0.108 vs 0.207 (0.52×; untrained 0.86×)."""
+    seq = open_sequence("synthetic", synth_short)
+    base = RunConfig(dataset="synthetic", path=str(synth_short), backend="vo", mask="random", keep_ratio=KEEP)
+    rand = run_sequence(seq, base, progress=False).record
+    learned = run_sequence(seq, dataclasses.replace(base, mask="learned"), progress=False).record
+    assert learned["search_space_ratio"] == pytest.approx(rand["search_space_ratio"], abs=0.01)
+    assert learned["dynamic_keypoint_ratio"] <= 0.65 * rand["dynamic_keypoint_ratio"], (learned, rand)
+    assert learned["true_outlier_ratio"] <= 0.7 * rand["true_outlier_ratio"], (learned, rand)
+
+
 def test_random_mask_is_one_draw_per_seed(vo_runs, synth_short):
     _, rand = vo_runs
     cells = {s: r.keep_cells for s, r in rand.items()}
