@@ -41,28 +41,34 @@ def test_random_mask_keeps_its_area_share_of_inliers(vo_runs):
         assert r.record["search_space_ratio"] == pytest.approx(KEEP, abs=0.01)
 
 
-def test_random_mask_under_the_default_fixed_budget_keeps_most_inliers(synth_short):
-    """With the default budget (all max_keypoints inside the mask) a held random draw keeps far more than its
-    area share: measured 0.829 / 0.812 / 0.852 of the full image's inliers for seeds 0–2 (481.1 per pair)."""
+@pytest.fixture(scope="module")
+def fixed_runs(synth_short):
+    """The same runs under the default fixed budget: full image, random seeds 0 and 1, and the shipped learned mask."""
     seq = open_sequence("synthetic", synth_short)
     base = RunConfig(dataset="synthetic", path=str(synth_short), backend="vo", mask="none", keep_ratio=KEEP)
     assert base.detectors.budget == "fixed"
-    full = run_sequence(seq, base, progress=False).record["inliers_mean"]
-    shares = [run_sequence(seq, dataclasses.replace(base, mask="random", seed=s), progress=False).record["inliers_mean"]
-              / full for s in (0, 1)]
+    full = run_sequence(seq, base, progress=False).record
+    rand = {s: run_sequence(seq, dataclasses.replace(base, mask="random", seed=s), progress=False).record for s in (0, 1)}
+    learned = run_sequence(seq, dataclasses.replace(base, mask="learned"), progress=False).record
+    return full, rand, learned
+
+
+def test_random_mask_under_the_default_fixed_budget_keeps_most_inliers(fixed_runs):
+    """With the default budget (all max_keypoints inside the mask) a held random draw keeps far more than its
+    area share: measured 0.829 / 0.812 / 0.852 of the full image's inliers for seeds 0–2 (481.1 per pair)."""
+    full, rand, _ = fixed_runs
+    shares = [r["inliers_mean"] / full["inliers_mean"] for r in rand.values()]
     for s, r in enumerate(shares):
         assert 0.75 <= r <= 0.92, (s, r)
 
 
-def test_shipped_mask_avoids_moving_objects_better_than_the_held_random_draw(synth_short):
-    """The shipped checkpoint against the fair control, scored by the renderer's dynamic masks and the depth +
-    ground-truth outlier labels (seed 11 lies outside every split, so nothing was chosen on it), default budget.
-    Measured: share of keypoints on moving objects 0.196 learned vs 0.520 random (ratio 0.377; the session-20
+def test_shipped_mask_avoids_moving_objects_better_than_the_held_random_draw(fixed_runs):
+    """The shipped checkpoint against the fair control (random seed 0), scored by the renderer's dynamic masks and
+    the depth + ground-truth outlier labels (seed 11 lies outside every split, so nothing was chosen on it), default
+    budget. Measured: share of keypoints on moving objects 0.196 learned vs 0.520 random (ratio 0.377; the session-20
     checkpoint 0.541; the same network untrained 0.825); true outlier ratio 0.108 vs 0.207 (0.52×; untrained 0.86×)."""
-    seq = open_sequence("synthetic", synth_short)
-    base = RunConfig(dataset="synthetic", path=str(synth_short), backend="vo", mask="random", keep_ratio=KEEP)
-    rand = run_sequence(seq, base, progress=False).record
-    learned = run_sequence(seq, dataclasses.replace(base, mask="learned"), progress=False).record
+    _, rand, learned = fixed_runs
+    rand = rand[0]
     assert learned["search_space_ratio"] == pytest.approx(rand["search_space_ratio"], abs=0.01)
     assert learned["dynamic_keypoint_ratio"] <= 0.65 * rand["dynamic_keypoint_ratio"], (learned, rand)
     assert learned["true_outlier_ratio"] <= 0.7 * rand["true_outlier_ratio"], (learned, rand)
