@@ -187,29 +187,58 @@ def read_numeric_csv(path: str | Path) -> dict[str, np.ndarray]:
     return out
 
 
+# Panels of a training log, in order: (title, test on the column name, log scale when every value is positive)
+_CURVE_PANELS = (
+    ("losses", lambda k: "loss" in k, True),
+    ("translation error (m)", lambda k: k.endswith("_m"), True),
+    ("rotation error (deg)", lambda k: k.endswith("_deg"), True),
+    ("validation mask metric", lambda k: k.startswith("val_"), False),
+    ("other", lambda k: True, True),
+)
+_LOG_SPAN = 20.0         # ... and when its values span more than this factor (a narrow range reads better linear)
+_BEST_FLAG = "best"      # train_log.csv: 1 on the epochs that wrote RUN/best.pt (marked on every panel, not plotted)
+
+
 def plot_training_curves(train_log_csv: str | Path, out_png: str | Path, title: str = "", dpi: int = 110) -> Path:
-    """Training log → PNG: ``*loss*`` columns against ``epoch`` (or ``step``/row) on the left, log scale
-    when positive; any other numeric columns on the right."""
+    """Training log → PNG, one panel per kind of column against ``epoch`` (or ``step``/row): ``*loss*``,
+    translation errors ``*_m``, rotation errors ``*_deg``, the validation mask metric ``val_*`` (recalls, ratios,
+    informedness) and any other numeric column (lr, seconds); log scale where a panel is all positive and spans
+    more than 20×, so one column does not flatten the others of its panel. A ``best`` flag column is drawn as dotted lines at the
+    epochs that improved the selection (the last one solid). Up to three panels side by side, more in two rows."""
     cols = read_numeric_csv(train_log_csv)
     xname = next((c for c in ("epoch", "step", "iteration") if c in cols), None)
     x = cols.pop(xname) if xname else np.arange(len(next(iter(cols.values()))), dtype=float)
+    best = cols.pop(_BEST_FLAG, None)
     if not cols:
         raise InputError(f"no numeric columns besides '{xname}'", train_log_csv)
-    losses = {k: v for k, v in cols.items() if "loss" in k.lower()}
-    others = {k: v for k, v in cols.items() if k not in losses}
-    panels = [p for p in (losses, others) if p]
-    fig = _figure(5.5 * len(panels), 4.0)
-    axes = np.atleast_1d(fig.subplots(1, len(panels)))
-    for ax, panel in zip(axes, panels):
+    panels, left = [], dict(cols)
+    for name, take, log_ok in _CURVE_PANELS:
+        group = {k: v for k, v in left.items() if take(k.lower()) and np.isfinite(v).any()}
+        left = {k: v for k, v in left.items() if k not in group}
+        if group:
+            panels.append((name, group, log_ok))
+    if not panels:
+        raise InputError("no column has a finite value", train_log_csv)
+    n_cols = len(panels) if len(panels) <= 3 else -(-len(panels) // 2)
+    n_rows = -(-len(panels) // n_cols)
+    fig = _figure(5.5 * n_cols, 4.0 * n_rows)
+    axes = np.atleast_1d(fig.subplots(n_rows, n_cols)).ravel()
+    best_x = x[np.nan_to_num(best) > 0] if best is not None else np.zeros(0)
+    for ax, (name, panel, log_ok) in zip(axes, panels):
         for k, v in panel.items():
             ok = np.isfinite(v)
             ax.plot(x[ok], v[ok], marker="o" if ok.sum() < 30 else None, ms=3, lw=1.3, label=k)
         finite = np.concatenate([v[np.isfinite(v)] for v in panel.values()])
-        if panel is losses and finite.size and np.all(finite > 0):
+        if log_ok and np.all(finite > 0) and finite.max() > _LOG_SPAN * finite.min():
             ax.set_yscale("log")
+        for i, bx in enumerate(best_x):
+            ax.axvline(bx, color="0.4", lw=0.8, ls="-" if i == len(best_x) - 1 else ":")
+        ax.set_title(name, fontsize=9)
         ax.set_xlabel(xname or "row")
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)
+    for ax in axes[len(panels):]:
+        ax.set_visible(False)
     fig.suptitle(title or f"training curves ({Path(train_log_csv).name})")
     return _save(fig, out_png, dpi)
 

@@ -80,6 +80,22 @@ def test_training_curves_read_whatever_numeric_columns(tmp_path: Path):
         plot_training_curves(tmp_path / "text.csv", tmp_path / "c3.png")
 
 
+def test_training_curves_give_each_unit_its_own_panel(tmp_path: Path):
+    # train_log.csv's kinds of column: losses, errors in m and deg, the validation mask metric, lr and seconds (the
+    # 'best' flag is drawn as lines, not plotted): five panels, in two rows of three
+    log = tmp_path / "train_log.csv"
+    log.write_text("epoch,lr,train_loss,val_loss,t_err_proxy_m,r_err_proxy_deg,val_informedness,best,seconds\n"
+                   "1,0.001,1.0,1.2,0.04,1.1,0.40,1,500\n2,0.001,0.8,1.1,0.03,1.0,0.45,1,480\n"
+                   "3,0.0005,0.7,1.15,0.03,1.0,0.43,0,470\n")
+    img = _png(plot_training_curves(log, tmp_path / "five.png"))
+    assert img.shape[:2] == (pytest.approx(8.0 * 110, abs=2), pytest.approx(16.5 * 110, abs=2))
+    # without the errors and the mask metric: losses + other (lr, seconds), side by side as before
+    two = tmp_path / "two.csv"
+    two.write_text("epoch,train_loss,lr,best,seconds\n1,1.0,0.001,1,500\n2,0.5,0.001,1,480\n")
+    assert _png(plot_training_curves(two, tmp_path / "two.png")).shape[:2] == (
+        pytest.approx(4.0 * 110, abs=2), pytest.approx(11.0 * 110, abs=2))
+
+
 def test_overlay_colours_cells_and_outlines_kept_blocks():
     frame = np.full((48, 64), 128, np.uint8)
     scores = np.zeros((3, 4))
