@@ -187,7 +187,7 @@ def read_numeric_csv(path: str | Path) -> dict[str, np.ndarray]:
     return out
 
 
-# Panels of a training log, in order: (title, test on the column name, log scale when every value is positive)
+# Panels of a training log, in order: (title, test on the lower-case column name, log scale allowed)
 _CURVE_PANELS = (
     ("losses", lambda k: "loss" in k, True),
     ("translation error (m)", lambda k: k.endswith("_m"), True),
@@ -203,8 +203,9 @@ def plot_training_curves(train_log_csv: str | Path, out_png: str | Path, title: 
     """Training log → PNG, one panel per kind of column against ``epoch`` (or ``step``/row): ``*loss*``,
     translation errors ``*_m``, rotation errors ``*_deg``, the validation mask metric ``val_*`` (recalls, ratios,
     informedness) and any other numeric column (lr, seconds); log scale where a panel is all positive and spans
-    more than 20×, so one column does not flatten the others of its panel. A ``best`` flag column is drawn as dotted lines at the
-    epochs that improved the selection (the last one solid). Up to three panels side by side, more in two rows."""
+    more than 20×, so one column does not flatten the others of its panel. A ``best`` flag column is drawn as
+    dotted lines at the epochs that improved the selection (the last one solid). All-NaN columns are left out. Up
+    to three panels side by side, more in two rows."""
     cols = read_numeric_csv(train_log_csv)
     xname = next((c for c in ("epoch", "step", "iteration") if c in cols), None)
     x = cols.pop(xname) if xname else np.arange(len(next(iter(cols.values()))), dtype=float)
