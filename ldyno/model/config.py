@@ -10,14 +10,17 @@ from ldyno.config import merge, to_dict
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """Shape and size of LdynoNet (FeatureNet → AttentionNet → PoseNet). Defaults: ≈0.3 M parameters."""
+    """Shape and size of LdynoNet (FeatureNet → AttentionNet → PoseNet). Defaults: the shipped checkpoint's shape,
+    ≈0.3 M parameters."""
 
-    input_width: int = 192        # frames are resized to this width before the network (752 → 192, ≈4×)
-    input_height: int = 120       # ... and this height (480 → 120); must be a multiple of `stride`
+    input_width: int = 384        # frames are resized to this width before the network (752 → 384, ≈2×; the
+                                  #   shipped checkpoint's: 192×120 with stride 8 and two stages costs the same)
+    input_height: int = 240       # ... and this height (480 → 240); must be a multiple of `stride`
     pair_gap: int = 1             # frames between the two images of a pair: the net sees frame k−pair_gap with frame
-                                  #   k (at 20 Hz a gap of 1 is 50 ms of motion, a fraction of a pixel at 192 px)
-    stride: int = 8               # FeatureNet output stride: one cell = stride×stride input pixels
-    encoder_channels: tuple[int, ...] = (16, 32)  # siamese (shared) per-image conv stages, each stride 2
+                                  #   k (at 20 Hz a gap of 1 is 50 ms of motion)
+    stride: int = 16              # FeatureNet output stride: one cell = stride×stride input pixels
+                                  #   (2 ** (len(encoder_channels) + 1): 15×24 cells at 384×240)
+    encoder_channels: tuple[int, ...] = (8, 16, 32)  # siamese (shared) per-image conv stages, each stride 2
     feature_channels: int = 64    # C of the fused pair feature map C×M×N
     attention_layers: int = 1     # self-attention (transformer encoder) layers over the M×N cells
     attention_heads: int = 4      # heads per attention layer

@@ -1,7 +1,7 @@
 """Attention at inference: one frame pair → an (M, N) score grid that sums to 1 over the cells.
 
 Frames of any size are resized (area interpolation) to the checkpoint's model input, so a 752×480
-EuRoC frame and the 192×120 network input both work; the cell grid then maps onto the frame
+EuRoC frame and the 384×240 network input both work; the cell grid then maps onto the frame
 proportionally (cell (i, j) covers rows i·H/M … (i+1)·H/M and columns j·W/N … (j+1)·W/N). A frame whose
 aspect ratio differs from the model input by more than ``MAX_ASPECT_MISMATCH`` would be distorted by
 that resize and is refused, naming both sizes.

@@ -28,6 +28,11 @@ class LdynoNet(nn.Module):
         self.attention = AttentionNet(cfg)
         self.pose = PoseNet(cfg)
 
+    def pose_only_parameters(self) -> list[nn.Parameter]:
+        """The parameters only the pose output depends on (the attention-pooled descriptor's projection and
+        PoseNet): a loss on the attention logits alone gives them no gradient."""
+        return [*self.attention.value.parameters(), *self.pose.parameters()]
+
     def attend(self, img0: torch.Tensor, img1: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Attention of single pairs.
 

@@ -12,16 +12,17 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     from ldyno.data.rosbag import add_bag_arguments
     p.add_argument("--dataset", choices=DATASETS, required=True, help="data set format")
     p.add_argument("--path", action="append", required=True, help="sequence folder (repeatable)")
-    p.add_argument("--epochs", type=int, default=None, help="total epochs (default from config: 10)")
+    p.add_argument("--epochs", type=int, default=None, help="total epochs (default from config: 8)")
     p.add_argument("--val-path", action="append", default=[],
                    help="validation sequence folder (repeatable; synthetic with dynamic masks): the mask metric "
                    "that picks the epoch written to RUN/best.pt")
     p.add_argument("--objective", choices=["pose", "pose+consistency", "consistency"], default=None,
-                   help="loss: the paper's pose MSE, pose MSE + per-cell consistency BCE (default), or the BCE alone")
+                   help="loss: the paper's pose MSE, pose MSE + per-cell consistency BCE, or the BCE alone "
+                   "(default from config: consistency)")
     p.add_argument("--proxy-init", choices=["vio", "estimate", "groundtruth"], default=None,
                    help="proxy start states: vio (default; the project's VIO on the full image), estimate "
                    "(IMU-only from a still start), groundtruth (an evaluation aid)")
-    p.add_argument("--lr", type=float, default=None, help="AdamW learning rate (default from config: 1e-3)")
+    p.add_argument("--lr", type=float, default=None, help="AdamW learning rate (default from config: 2e-4)")
     p.add_argument("--estimate-cache", default=None,
                    help="folder caching the VIO start states per sequence (default RUN/proxy_start_states)")
     p.add_argument("--batch-size", type=int, default=None, help="windows per step (per process)")

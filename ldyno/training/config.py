@@ -16,7 +16,7 @@ class AugmentConfig:
     contrast: float = 0.2         # gain around 0.5 drawn from 1 ± contrast
     gamma: float = 0.2            # exponent drawn from exp(±gamma)
     noise_std: float = 0.01       # std of additive Gaussian pixel noise
-    hflip: float = 0.0            # probability that a window is mirrored left-right: frames, cell labels and pose
+    hflip: float = 0.5            # probability that a window is mirrored left-right: frames, cell labels and pose
                                   #   targets (t_x and the rotation about y and z change sign) alike; 0 = off
 
 
@@ -36,11 +36,11 @@ class ConsistencyConfig:
     unlabelled_target: float = 0.25   # target of cells without matches: below consistent textured cells (at 0.5 the
                                       #   mask learnt to keep textureless cells: validation informedness 0.29 vs 0.37)
     unlabelled_weight: float = 0.1    # ... and its BCE weight (0 = ignore cells without matches)
-    inconsistent_cell_count: int = 0  # ≥ 1: a cell with at least this many inconsistent matches (all gaps together)
+    inconsistent_cell_count: int = 2  # ≥ 1: a cell with at least this many inconsistent matches (all gaps together)
                                       #   is labelled inconsistent outright (target 0), as a moving object's cell also
                                       #   holds matches that happen to look consistent; 0 = off (target = consistent
-                                      #   share). The shipped checkpoint uses 2 with label_gaps (8,): its mask
-                                      #   ranks moving objects below textureless cells (checkpoint README)
+                                      #   share). 2 with label_gaps (8,): the mask ranks moving objects below
+                                      #   textureless cells (validation informedness 0.514 vs 0.482; checkpoint README)
     inconsistent_weight: float = 4.0  # BCE weight of a fully inconsistent cell (linear in 1 − target from 1):
                                       # moving objects look consistent in some pairs, so their evidence counts more
 
@@ -50,14 +50,16 @@ class TrainConfig:
     """Everything `ldyno-vio train` needs besides the data paths and the output folder."""
 
     model: ModelConfig = field(default_factory=ModelConfig)   # network shape (stored in the checkpoint)
-    objective: Literal["pose", "pose+consistency", "consistency"] = "pose+consistency"  # loss: the paper's pose
-                                  #   MSE, + the per-cell consistency BCE, or the BCE alone (PoseNet untrained)
-    epochs: int = 10              # total epochs (a resumed run continues up to this number)
+    objective: Literal["pose", "pose+consistency", "consistency"] = "consistency"  # loss: the paper's pose MSE,
+                                  #   + the per-cell consistency BCE, or the BCE alone (PoseNet untrained; the
+                                  #   shipped recipe: pose+consistency and pose validated worse)
+    epochs: int = 8               # total epochs (a resumed run continues up to this number)
     window: int = 5               # frames per training window (window − 1 relative poses)
-    window_stride: int = 1        # step between the first frames of consecutive training windows
+    window_stride: int = 4        # step between the first frames of consecutive training windows (4: each pair
+                                  #   once per epoch with window 5; more epochs in the same CPU time)
     batch_size: int = 8           # windows per optimiser step (per process under DDP)
-    lr: float = 1e-3              # AdamW learning rate
-    lr_schedule: Literal["constant", "cosine"] = "constant"  # per epoch: constant, or cosine from lr (epoch 1)
+    lr: float = 2e-4              # AdamW learning rate (at 1e-3 the validation mask metric peaked after epoch 1)
+    lr_schedule: Literal["constant", "cosine"] = "cosine"  # per epoch: constant, or cosine from lr (epoch 1)
                                   #   down to lr · lr_min_ratio (last epoch); a --resume to more epochs re-plans it
     lr_min_ratio: float = 0.1     # the cosine schedule's final fraction of lr
     weight_decay: float = 1e-4    # AdamW weight decay

@@ -218,6 +218,9 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequence
     per_rank = len(train_w) // info.world_size
     if per_rank == 0:
         raise InputError(f"{len(train_w)} training windows cannot be shared by {info.world_size} processes")
+    if cfg.objective == "consistency":   # no gradient reaches them: frozen, so that DDP does not wait for one
+        for prm in model.pose_only_parameters():   # (AdamW skipped them already: same weights in one process)
+            prm.requires_grad_(False)
     net = DistributedDataParallel(model, device_ids=[dev.index] if dev.type == "cuda" else None) \
         if info.world_size > 1 else model
     if info.is_main:

@@ -16,7 +16,7 @@ from ldyno.model.checkpoint import checkpoint_bytes
 from ldyno.model.config import to_dict
 from ldyno.training.targets import groundtruth_rel6
 
-SMALL = ModelConfig(input_width=64, input_height=40, encoder_channels=(8, 8), feature_channels=16,
+SMALL = ModelConfig(input_width=64, input_height=40, encoder_channels=(8, 8), stride=8, feature_channels=16,
                     attention_heads=2, attention_ff=32, descriptor_dim=16, lstm_hidden=16)
 
 

@@ -136,7 +136,7 @@ def test_train_on_a_bag_matches_the_same_frames_as_a_folder(bags, tmp_path, caps
     for i, t in enumerate(bag_seq.images.t_ns):
         shutil.copy(bags["seq"].images.paths[i], cam_dir / "data" / image_name(t))
     cfg = tmp_path / "tiny.yaml"
-    cfg.write_text(yaml.safe_dump({"model": {"input_width": 32, "input_height": 24, "encoder_channels": [8, 8],
+    cfg.write_text(yaml.safe_dump({"model": {"input_width": 32, "input_height": 24, "encoder_channels": [8, 8], "stride": 8,
                                              "feature_channels": 16, "attention_heads": 2, "attention_ff": 32,
                                              "descriptor_dim": 16, "lstm_hidden": 16},
                                    "window": 3, "batch_size": 2}))

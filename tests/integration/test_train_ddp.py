@@ -8,11 +8,12 @@ import socket
 import subprocess
 import sys
 
+import pytest
 import yaml
 
 from ldyno.model.checkpoint import load_checkpoint, model_from_checkpoint, weights_sha256
 
-TINY_MODEL = {"input_width": 32, "input_height": 24, "encoder_channels": [8, 8], "feature_channels": 16,
+TINY_MODEL = {"input_width": 32, "input_height": 24, "encoder_channels": [8, 8], "stride": 8, "feature_channels": 16,
               "attention_heads": 2, "attention_ff": 32, "descriptor_dim": 16, "lstm_hidden": 16}
 
 
@@ -22,10 +23,12 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_two_cpu_processes_hold_the_same_weights(tiny_euroc, tmp_path):
+@pytest.mark.parametrize("objective", ["consistency", "pose+consistency"])
+def test_two_cpu_processes_hold_the_same_weights(tiny_euroc, tmp_path, objective):
+    # consistency (the default) leaves PoseNet's parameters without gradients: DDP refused that until session 25
     seq = tiny_euroc(n_frames=14, extras=True)
     cfg = tmp_path / "c.yaml"
-    cfg.write_text(yaml.safe_dump({"model": TINY_MODEL, "window": 3, "batch_size": 2}))
+    cfg.write_text(yaml.safe_dump({"model": TINY_MODEL, "window": 3, "batch_size": 2, "objective": objective}))
     out = tmp_path / "run"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",

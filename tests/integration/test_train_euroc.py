@@ -9,13 +9,16 @@ from ldyno.data import open_sequence
 from ldyno.training import TrainConfig, train
 from ldyno.training.dataset import load_sequence_data
 
-SMALL_MODEL = {"input_width": 96, "input_height": 64, "encoder_channels": [8, 16], "feature_channels": 32,
+SMALL_MODEL = {"input_width": 96, "input_height": 64, "encoder_channels": [8, 16], "stride": 8, "feature_channels": 32,
                "descriptor_dim": 32, "lstm_hidden": 32}
 
 
 def test_euroc_labels_and_short_training(euroc_micro, tmp_path):
     seq = open_sequence("euroc", euroc_micro)
-    cfg = merge(TrainConfig(), {"model": SMALL_MODEL, "epochs": 2, "batch_size": 8})
+    # the paper's pose term trained too (the default objective is the consistency term alone), and each cell's
+    # target its consistent share of matches (no count rule), which is what shows the room is static
+    cfg = merge(TrainConfig(), {"model": SMALL_MODEL, "epochs": 2, "batch_size": 8, "objective": "pose+consistency",
+                                "consistency": {"inconsistent_cell_count": 0}})
     data = load_sequence_data(seq, cfg)
     assert data.frames.shape == (95, 64, 96) and data.proxy6.shape == (94, 6)
     # the IMU proxies agree with ground truth to well under a millimetre / a tenth of a degree per pair

@@ -17,7 +17,7 @@ from ldyno.model.net import LdynoNet
 from ldyno.training import TrainConfig, train
 from ldyno.training.validation import load_validation_sequence, mask_metric
 
-TINY_MODEL = {"input_width": 48, "input_height": 32, "encoder_channels": [8, 8], "feature_channels": 16,
+TINY_MODEL = {"input_width": 48, "input_height": 32, "encoder_channels": [8, 8], "stride": 8, "feature_channels": 16,
               "attention_heads": 2, "attention_ff": 32, "descriptor_dim": 16, "lstm_hidden": 16}
 
 
@@ -124,4 +124,4 @@ def test_cosine_learning_rate_runs_from_lr_to_its_floor():
     assert lrs[0] == pytest.approx(1e-3) and lrs[-1] == pytest.approx(1e-4)
     assert lrs[2] == pytest.approx(1e-4 + 0.9e-3 * 0.5)            # half way: cos(π/2) = 0
     assert all(a > b for a, b in zip(lrs, lrs[1:]))
-    assert epoch_lr(_cfg(lr=1e-3, epochs=5), 3) == 1e-3             # constant
+    assert epoch_lr(_cfg(lr=1e-3, lr_schedule="constant", epochs=5), 3) == 1e-3

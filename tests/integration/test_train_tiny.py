@@ -15,7 +15,7 @@ from ldyno.model.checkpoint import load_checkpoint, model_from_checkpoint, weigh
 from ldyno.training import TrainConfig, train
 from ldyno.training.loop import LOG_COLUMNS
 
-TINY_MODEL = {"input_width": 32, "input_height": 24, "encoder_channels": [8, 8], "feature_channels": 16,
+TINY_MODEL = {"input_width": 32, "input_height": 24, "encoder_channels": [8, 8], "stride": 8, "feature_channels": 16,
               "attention_heads": 2, "attention_ff": 32, "descriptor_dim": 16, "lstm_hidden": 16}
 
 
@@ -55,7 +55,7 @@ def test_resume_continues_exactly(seq, tmp_path):
     assert resumed.weights_sha256 == straight.weights_sha256
     assert [r["epoch"] for r in resumed.rows] == [1, 2, 3]
     assert [r["val_loss"] for r in resumed.rows] == pytest.approx([r["val_loss"] for r in straight.rows])
-    with pytest.raises(InputError, match=r"same config.*lr \(0.001 vs 0.01\)"):
+    with pytest.raises(InputError, match=rf"same config.*lr \({TrainConfig().lr} vs 0.01\)"):
         train(_cfg(epochs=4, lr=0.01), [seq], tmp_path / "r", resume=True, progress=False, device="cpu")
     with pytest.raises(InputError, match="already has 3 epochs"):
         train(_cfg(epochs=3), [seq], tmp_path / "r", resume=True, progress=False, device="cpu")
@@ -80,7 +80,7 @@ def test_resume_with_mirroring_continues_exactly(seq, tmp_path):
     train(_cfg(epochs=1, **kw), [seq], tmp_path / "r", progress=False, device="cpu")
     resumed = train(_cfg(epochs=3, **kw), [seq], tmp_path / "r", resume=True, progress=False, device="cpu")
     assert resumed.weights_sha256 == straight.weights_sha256
-    plain = train(_cfg(epochs=3), [seq], tmp_path / "p", progress=False, device="cpu")
+    plain = train(_cfg(epochs=3, augment={"hflip": 0.0}), [seq], tmp_path / "p", progress=False, device="cpu")
     assert plain.weights_sha256 != straight.weights_sha256       # the mirrored windows did change the training
 
 

@@ -17,7 +17,7 @@ from ldyno.model.config import to_dict
 from ldyno.model.inference import AttentionScorer, TemporalScoreFilter, benchmark
 from ldyno.model.net import count_parameters
 
-TINY = ModelConfig(input_width=32, input_height=24, encoder_channels=(8, 8), feature_channels=16,
+TINY = ModelConfig(input_width=32, input_height=24, encoder_channels=(8, 8), stride=8, feature_channels=16,
                    attention_heads=2, attention_ff=32, descriptor_dim=16, lstm_hidden=16)
 
 
@@ -39,9 +39,9 @@ def test_default_model_size_and_shapes():
 
 def test_config_validation_names_the_problem():
     with pytest.raises(InputError, match="stride"):
-        dataclasses.replace(ModelConfig(), stride=16).validate()
+        dataclasses.replace(ModelConfig(), stride=8).validate()       # three stages need 2 ** 4 = 16
     with pytest.raises(InputError, match="multiple of stride"):
-        dataclasses.replace(ModelConfig(), input_width=190).validate()
+        dataclasses.replace(ModelConfig(), input_width=376).validate()  # 376 = 23.5 × 16
 
 
 def _centred_log_change(scorer, a0, a1, b0, b1):
@@ -73,14 +73,15 @@ def test_attention_is_spatial_and_local(seed):
 
 def test_scorer_resizes_full_size_frames_and_refuses_other_aspect():
     torch.manual_seed(0)
-    scorer = AttentionScorer(LdynoNet(ModelConfig()))
+    cfg = ModelConfig()
+    scorer = AttentionScorer(LdynoNet(cfg))
     rng = np.random.default_rng(3)
     big0 = rng.integers(0, 256, (480, 752), dtype=np.uint8)
     big1 = np.roll(big0, 3, axis=0)
     import cv2
-    small = [cv2.resize(b, (192, 120), interpolation=cv2.INTER_AREA) for b in (big0, big1)]
+    small = [cv2.resize(b, (cfg.input_width, cfg.input_height), interpolation=cv2.INTER_AREA) for b in (big0, big1)]
     np.testing.assert_allclose(scorer.scores(big0, big1), scorer.scores(*small), rtol=1e-6)
-    with pytest.raises(InputError, match="1241x376 but the checkpoint's model expects 192x120"):
+    with pytest.raises(InputError, match="1241x376 but the checkpoint's model expects 384x240"):
         scorer.scores(np.zeros((376, 1241), np.uint8), np.zeros((376, 1241), np.uint8))
     with pytest.raises(InputError, match="previous frame"):
         scorer.scores(np.zeros((480, 752)), big1)
@@ -279,3 +280,17 @@ def test_shipped_checkpoint_is_small_and_its_attention_is_real():
     far = np.ones_like(d, bool)
     far[3:11, 6:14] = False
     assert d[inside].mean() > 3 * d[far].mean(), (d[inside].mean(), d[far].mean())
+
+
+def test_pose_only_parameters_are_the_ones_logits_do_not_reach():
+    """train freezes them for the consistency objective (DDP needs every trainable parameter to get a gradient)."""
+    torch.manual_seed(0)
+    model = LdynoNet(TINY)
+    out = model(torch.rand(2, 3, TINY.input_height, TINY.input_width))
+    out.logits.square().sum().backward()
+    no_grad = {id(p) for p in model.parameters() if p.grad is None}
+    assert no_grad == {id(p) for p in model.pose_only_parameters()} and no_grad
+    model.zero_grad(set_to_none=True)
+    out = model(torch.rand(2, 3, TINY.input_height, TINY.input_width))
+    out.pose.square().sum().backward()
+    assert all(p.grad is not None for p in model.pose_only_parameters())

@@ -252,3 +252,20 @@ def test_weight_average_closed_form():
     assert net[0].weight[0, 0].item() == 2.0                # the trained weights are left alone
     with pytest.raises(ValueError, match="decay"):
         WeightAverage(net, decay=1.0)
+
+
+def test_defaults_are_the_shipped_recipe():
+    """`ldyno-vio train` without --config trains the shipped checkpoint's way: the recipe file and the checkpoint's
+    stored train config both merge onto TrainConfig() without changing a key."""
+    from pathlib import Path
+
+    import yaml
+
+    from ldyno.config import merge, to_dict
+    from ldyno.model.checkpoint import load_checkpoint
+    from ldyno.pipeline import SHIPPED_CHECKPOINT
+    recipe = yaml.safe_load((Path(SHIPPED_CHECKPOINT).parent / "train_synth.yaml").read_text())
+    assert to_dict(merge(TrainConfig(), recipe)) == to_dict(TrainConfig())
+    stored = load_checkpoint(SHIPPED_CHECKPOINT)["train_config"]
+    assert to_dict(merge(TrainConfig(), stored)) == to_dict(TrainConfig())
+    assert TrainConfig().objective == "consistency" and TrainConfig().model.input_width == 384   # not vacuous

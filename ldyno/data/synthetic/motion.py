@@ -35,7 +35,7 @@ EUROC_CAM0_SIZE = (752, 480)
 # the image centre, scaled by fx/190.98. TUM-VI's own fx (191 px at 512 px) images rays beyond 90°
 # in its corners, which a pinhole render buffer cannot hold; fx = 350 px gives 123° across the
 # rows' centre line and ~146° on the diagonal, with a buffer 3.5× the radtan one. 752×480 keeps
-# the aspect ratio of the shipped checkpoint's 192×120 input, so ``--mask learned`` applies.
+# the aspect ratio of the shipped checkpoint's 384×240 input, so ``--mask learned`` applies.
 FISHEYE_K = np.array([[350.0, 0.0, 374.46], [0.0, 350.0, 242.07], [0.0, 0.0, 1.0]])
 FISHEYE_KB4 = np.array([0.003482389402, 0.000715034845, -0.002053236141, 0.000202936736])
 EUROC_T_BODY_CAM0 = np.array([
