@@ -87,6 +87,13 @@ class RunConfig:
     zupt_parallax_px: float = 0.3          # vio: a frame is stationary when its parallax to a keyframe at least
     zupt_min_frames: int = 5               #   zupt_min_frames old stays below zupt_parallax_px (then a zero-velocity
                                            #   update, if the estimate is slow too; as OpenVINS's disparity test)
+    pair_figures: bool = True              # the paper's frontend figures of every consecutive pair (descriptor
+                                           #   matches, two-view inliers / outliers / rotation error, true outlier
+                                           #   ratio from depth, homography reprojection error, keypoints on moving
+                                           #   objects). false (vio with KLT tracks only): the estimator's own work
+                                           #   alone, the same trajectory; the detector then runs only where it
+                                           #   seeds the tracks (no mask, or klt.seed_corners never), and those
+                                           #   metrics are null. About 40 % of a default run's CPU on the V1_01 replay
     first_frame: int = 0                   # index of the first cam0 frame used
     max_frames: Optional[int] = None       # use at most this many frames (None = all)
     seed: int = 0                          # seeds the random mask (and nothing else is random)
@@ -129,6 +136,9 @@ class RunConfig:
             raise InputError(f"track_keep_ratio must be in (0, 1] or null, got {self.track_keep_ratio}")
         check_temporal_rule(self.attention_smoothing, self.attention_min_frames,
                             ("attention_smoothing", "attention_min_frames"))
+        if not self.pair_figures and (self.backend != "vio" or self.vio_tracks != "klt"):
+            raise InputError("pair_figures false needs backend vio with vio_tracks klt (the vo backend and track ids "
+                             "from the matches estimate from the pairs' matches)")
         if self.max_frames is not None and self.max_frames < 2:
             raise InputError(f"max_frames must be at least 2, got {self.max_frames}")
         return self
@@ -467,11 +477,17 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
     fails_before = 0
     bar = _progress(len(idx), progress, f"run {cfg.detector}/{cfg.mask}/{cfg.backend}")
     # decode the next frames (and the depth / dynamic masks the figures below read) in a background thread
-    frames = images.prefetch(idx, depth=images.has_depth, dynamic_mask=images.has_dynamic_mask,
+    figures = cfg.pair_figures
+    frames = images.prefetch(idx, depth=images.has_depth and figures,
+                             dynamic_mask=images.has_dynamic_mask and (figures or cfg.mask == "oracle"),
                              skip_undecodable=not cfg.strict)
     skipped: list[int] = []        # loop positions of frames that did not decode (skipped; the IMU bridges them)
     prev_k = None
-    mask_stream = masks.ahead(frames, idx, detector.detect,   # mask + detection (+ KLT tracks) one frame ahead
+    # without the figures the detector's keypoints matter only where they seed the KLT tracks
+    seeds_from_detector = cfg.mask == "none" or cfg.klt.seed_corners == "never"
+    detect = (detector.detect if figures or seeds_from_detector else
+              (lambda img, mask: detectors.empty_features(detector.dim, detector.binary)))
+    mask_stream = masks.ahead(frames, idx, detect,            # mask + detection (+ KLT tracks) one frame ahead
                               track=klt_step if vio is not None and klt_tracker is not None else None)
     try:
         for j, k in enumerate(idx):
@@ -494,7 +510,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
             t0 = time.perf_counter() - det_ms / 1e3      # frontend time = detection (done ahead) + what follows
             tv = None
             pair: dict[str, Any] = {}
-            if prev_feat is not None:
+            if prev_feat is not None and figures:
                 m, dist, kp0, kp1, tv = pair_geometry(prev_feat, feat)
                 front_ms.append((time.perf_counter() - t0) * 1e3)
                 pair = {"t0_ns": prev_t, "t1_ns": t, "matches": int(len(m))}
@@ -518,7 +534,8 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                 per_pair.append(pair)
             else:
                 front_ms.append((time.perf_counter() - t0) * 1e3)
-            if images.has_dynamic_mask and len(feat):
+                kp0 = kp1 = None
+            if images.has_dynamic_mask and len(feat) and figures:
                 dyn_ratios.append(labels.dynamic_keypoint_ratio(feat.keypoints_px, frames.load_dynamic_mask(int(k))))
 
             t0 = time.perf_counter()

@@ -48,6 +48,9 @@ def add_run_arguments(p: argparse.ArgumentParser, *, single: bool = True) -> Non
     p.add_argument("--max-frames", type=int, default=None, help="use at most this many frames")
     p.add_argument("--lag-s", type=float, default=None, help="VIO fixed-lag window (s, default 2)")
     p.add_argument("--threads", type=int, default=None, help="torch threads for attention inference")
+    p.add_argument("--no-pair-figures", dest="pair_figures", action="store_false", default=None,
+                   help="vio: skip the paper's per-pair frontend figures (matches, two-view, true outliers; null in "
+                        "metrics.json): the estimator's own work only, the same trajectory")
     p.add_argument("--strict", action="store_true", default=None,
                    help="a cam0 image that fails to decode is an error (default: skip that frame with a warning; "
                         "metrics.json counts it in frames_skipped)")
@@ -60,7 +63,8 @@ def run_config_from_args(args: argparse.Namespace) -> RunConfig:
         cfg = merge(cfg, load_yaml(args.config), source=args.config)
     flags: dict[str, Any] = {}
     for key in ("dataset", "path", "sequence", "detector", "mask", "backend", "keep_ratio", "scale", "init",
-                "cam_imu_offset_ns", "checkpoint", "first_frame", "max_frames", "threads", "seed", "strict"):
+                "cam_imu_offset_ns", "checkpoint", "first_frame", "max_frames", "threads", "seed", "strict",
+                "pair_figures"):
         v = getattr(args, key, None)
         if v is not None:
             flags[key] = v

@@ -174,3 +174,25 @@ def test_bench_writes_three_consistent_files(synth_short, tmp_path, capsys):
     for r in records:   # every table cell comes from the JSON
         row = next(line for line in md.splitlines() if line.startswith(f"| {r['detector']} |"))
         assert f"{r['inliers_mean']:.1f}" in row or f"{r['inliers_mean']:.2f}" in row
+
+
+def test_without_pair_figures_the_trajectory_is_the_same(runs, synth_short, tmp_path, capsys):
+    """--no-pair-figures skips the per-pair frontend figures (and the detector where it seeds no KLT track): the
+    VIO's trajectory is the same bytes, the figures are null; the vo backend, which estimates from them, refuses."""
+    for mask in ("random", "none"):       # random: tracks start at corners in the mask; none: at the keypoints
+        d = tmp_path / mask
+        rc, _, _ = _run(capsys, "run", "--dataset", "synthetic", "--path", str(synth_short), "--mask", mask,
+                        "--init", "groundtruth", "--no-pair-figures", "--out", str(d), "--quiet")
+        assert rc == 0
+        assert (d / "trajectory.tum").read_bytes() == (runs[f"{mask}_vio"]["dir"] / "trajectory.tum").read_bytes()
+        rec = json.loads((d / "metrics.json").read_text())
+        full = runs[f"{mask}_vio"]["metrics"]
+        assert full["inliers_mean"] > 50 and full["true_outlier_ratio"] is not None     # the default computes them
+        for key in ("inliers_mean", "true_outlier_ratio", "rot_err_median_deg", "reproj_error_px",
+                    "dynamic_keypoint_ratio"):
+            assert rec[key] is None, key
+        assert rec["ate_rmse_m"] == full["ate_rmse_m"] and rec["visual_factors"] == full["visual_factors"]
+    rc, _, err = _run(capsys, "run", "--dataset", "synthetic", "--path", str(synth_short), "--backend", "vo",
+                      "--no-pair-figures", "--out", str(tmp_path / "vo"), "--quiet")
+    assert rc == 2 and "pair_figures false needs backend vio" in err
+    assert not (tmp_path / "vo").exists()
