@@ -35,6 +35,8 @@ class AttentionNet(nn.Module):
         c = cfg.feature_channels
         m, n = cfg.grid_shape
         self.register_buffer("pos", sinusoidal_position_encoding(m, n, c), persistent=False)
+        self._grid = (m, n)
+        self._pos_other: dict[tuple[int, int], torch.Tensor] = {}   # encodings of other grids (other aspect ratios)
         self.pos_proj = nn.Linear(c, c)
         layer = nn.TransformerEncoderLayer(c, cfg.attention_heads, cfg.attention_ff, dropout=0.0,
                                            batch_first=True, norm_first=True)
@@ -48,9 +50,20 @@ class AttentionNet(nn.Module):
         feat: (B, C, M, N) pair feature map.
         returns: logits (B, M·N), tokens (B, M·N, C).
         """
+        m, n = feat.shape[-2:]
         tokens = feat.flatten(2).transpose(1, 2)                  # (B, M·N, C)
-        tokens = self.encoder(tokens + self.pos_proj(self.pos))   # real self-attention across cells
+        tokens = self.encoder(tokens + self.pos_proj(self._position(m, n)))   # real self-attention across cells
         return self.score(tokens).squeeze(-1), tokens
+
+    def _position(self, m: int, n: int) -> torch.Tensor:
+        """(M·N, C) position encoding of an M×N grid: the trained grid's buffer, or the same formula (rows and
+        columns each spanning [0, π)) on another grid."""
+        if self.pos.shape[0] == m * n and (m, n) == self._grid:
+            return self.pos
+        key = (m, n)
+        if key not in self._pos_other:
+            self._pos_other[key] = sinusoidal_position_encoding(m, n, self.pos.shape[1]).to(self.pos.device)
+        return self._pos_other[key]
 
     def forward(self, feat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Scores and attention-pooled descriptor.

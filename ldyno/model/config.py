@@ -8,6 +8,10 @@ from typing import Any, Mapping
 from ldyno.config import merge, to_dict
 
 
+MAX_ASPECT_MISMATCH = 0.1   # relative difference of width/height ratios up to which a frame is simply resized to
+                            #   the model input; beyond it the input takes the frame's aspect ratio (input_size_for)
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """Shape and size of LdynoNet (FeatureNet → AttentionNet → PoseNet). Defaults: the shipped checkpoint's shape,
@@ -35,6 +39,23 @@ class ModelConfig:
     def grid_shape(self) -> tuple[int, int]:
         """(M, N) = (rows, cols) of the cell grid."""
         return self.input_height // self.stride, self.input_width // self.stride
+
+    def input_size_for(self, frame_hw: tuple[int, int]) -> tuple[int, int]:
+        """(width, height) the network runs at on frames of ``frame_hw`` (H, W): the configured input when the
+        frame's aspect ratio is within ``MAX_ASPECT_MISMATCH`` of it (a plain resize), else an input of about the
+        same area (the same cost, about as many cells) with the frame's aspect ratio, each side a multiple of
+        ``stride`` (a 1241×376 KITTI frame: 544×160, 10×34 cells; a 512×512 TUM-VI frame: 304×304)."""
+        h, w = (int(v) for v in frame_hw)
+        want, got = self.input_width / self.input_height, w / h
+        if abs(got / want - 1.0) <= MAX_ASPECT_MISMATCH:
+            return self.input_width, self.input_height
+        area, s = self.input_width * self.input_height, self.stride
+        return (max(s, round((area * got) ** 0.5 / s) * s), max(s, round((area / got) ** 0.5 / s) * s))
+
+    def grid_for(self, frame_hw: tuple[int, int]) -> tuple[int, int]:
+        """(M, N) of the score grid on frames of ``frame_hw`` (:meth:`input_size_for`)."""
+        w, h = self.input_size_for(frame_hw)
+        return h // self.stride, w // self.stride
 
     def validate(self) -> "ModelConfig":
         from ldyno.errors import InputError

@@ -4,11 +4,14 @@ Frames of any size are resized (area interpolation) to the checkpoint's model in
 EuRoC frame and the 384×240 network input both work; the cell grid then maps onto the frame
 proportionally (cell (i, j) covers rows i·H/M … (i+1)·H/M and columns j·W/N … (j+1)·W/N). A frame whose
 aspect ratio differs from the model input by more than ``MAX_ASPECT_MISMATCH`` would be distorted by
-that resize and is refused, naming both sizes.
+that resize: the network then runs at an input of about the same area with the frame's aspect ratio
+(``ModelConfig.input_size_for``; the convolutions, the attention and the position encoding take any grid),
+on a grid of other M×N, and says so once.
 """
 
 from __future__ import annotations
 
+import logging
 import time
 from collections import deque
 from pathlib import Path
@@ -21,7 +24,8 @@ from ldyno.model.checkpoint import load_checkpoint, model_from_checkpoint
 from ldyno.model.config import ModelConfig, check_temporal_rule
 from ldyno.model.net import LdynoNet
 
-MAX_ASPECT_MISMATCH = 0.1   # relative difference of width/height ratios beyond which a frame is refused
+log = logging.getLogger(__name__)
+
 
 
 def _resize(img: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -86,6 +90,7 @@ class AttentionScorer:
         self.threads = threads
         self.source = source
         self._history: deque = deque(maxlen=self.config.pair_gap)   # the last pair_gap (frame, resized frame)s
+        self._told: set = set()          # input sizes other than the trained one already logged
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: str = "cpu", threads: int | None = None,
@@ -99,8 +104,24 @@ class AttentionScorer:
 
     @property
     def grid_shape(self) -> tuple[int, int]:
-        """(M, N): rows and columns of the score grid."""
+        """(M, N): rows and columns of the score grid on frames of the model input's aspect ratio."""
         return self.config.grid_shape
+
+    def grid_for(self, frame_hw: tuple[int, int]) -> tuple[int, int]:
+        """(M, N) of the score grid on frames of ``frame_hw`` (H, W) (``ModelConfig.input_size_for``)."""
+        return self.config.grid_for(frame_hw)
+
+    def _input_size(self, img: np.ndarray) -> tuple[int, int]:
+        """(width, height) the network runs at on ``img``; says once when that is not the trained input size."""
+        size = self.config.input_size_for(img.shape)
+        c = self.config
+        if size != (c.input_width, c.input_height) and size not in self._told:
+            self._told.add(size)
+            log.warning("%s: frames are %dx%d, not of the model input's aspect ratio (%dx%d): attention runs at "
+                        "%dx%d (%dx%d cells); a checkpoint trained on frames of this shape fits them better",
+                        self.source, img.shape[1], img.shape[0], c.input_width, c.input_height, size[0], size[1],
+                        size[1] // c.stride, size[0] // c.stride)
+        return size
 
     def reset(self) -> None:
         """Forget the filter's state and the frame history (start of a new sequence)."""
@@ -111,8 +132,7 @@ class AttentionScorer:
         """Attention of the next frame of a sequence, paired with the frame ``pair_gap`` calls before it (the
         oldest one seen so far near the start; the frame itself on the first call). (M, N), sums to 1."""
         self._check(img, "frame")
-        c = self.config
-        small = _resize(img, c.input_width, c.input_height)    # resized once: it is the next pairs' first frame too
+        small = _resize(img, *self._input_size(img))    # resized once: it is the next pairs' first frame too
         prev, prev_small = self._history[0] if self._history else (img, small)
         self._check_same_size(prev, img)
         out = self._pair_scores(prev_small, small)
@@ -124,11 +144,8 @@ class AttentionScorer:
             raise InputError(f"{name} must be a uint8 H×W grayscale image, got "
                              f"{getattr(img, 'dtype', type(img))} {getattr(img, 'shape', '')}", self.source)
         h, w = img.shape
-        c = self.config
-        want, got = c.input_width / c.input_height, w / h
-        if abs(got / want - 1.0) > MAX_ASPECT_MISMATCH:
-            raise InputError(f"{name} is {w}x{h} but the checkpoint's model expects {c.input_width}x{c.input_height}"
-                             f" (or a frame of that aspect ratio, which is resized)", self.source)
+        if h < self.config.stride or w < self.config.stride:
+            raise InputError(f"{name} is {w}x{h}: smaller than one {self.config.stride}-pixel cell", self.source)
 
     def _check_same_size(self, prev_img: np.ndarray, img: np.ndarray) -> None:
         if prev_img.shape != img.shape:
@@ -140,9 +157,8 @@ class AttentionScorer:
         self._check(prev_img, "previous frame")
         self._check(img, "frame")
         self._check_same_size(prev_img, img)
-        c = self.config
-        return self._pair_scores(_resize(prev_img, c.input_width, c.input_height),
-                                 _resize(img, c.input_width, c.input_height))
+        size = self._input_size(img)
+        return self._pair_scores(_resize(prev_img, *size), _resize(img, *size))
 
     def _pair_scores(self, prev_small: np.ndarray, small: np.ndarray) -> np.ndarray:
         """:meth:`scores` of a pair already resized to the model input."""
@@ -201,14 +217,11 @@ def predict_relative_poses(checkpoint: str | Path, frames: np.ndarray, window: i
     frames = np.asarray(frames)
     if frames.ndim != 3 or frames.dtype != np.uint8 or len(frames) < 2:
         raise InputError(f"frames must be (F≥2, H, W) uint8, got {frames.dtype} {frames.shape}", checkpoint)
-    h, w = frames.shape[1:]
-    if abs((w / h) / (c.input_width / c.input_height) - 1.0) > MAX_ASPECT_MISMATCH:
-        raise InputError(f"frames are {w}x{h} but the checkpoint's model expects {c.input_width}x{c.input_height}"
-                         " (or a frame of that aspect ratio, which is resized)", checkpoint)
     g = c.pair_gap
     if len(frames) <= g:
         raise InputError(f"{len(frames)} frames hold no pair {g} frames apart (model.pair_gap)", checkpoint)
-    small = np.stack([_resize(f, c.input_width, c.input_height) for f in frames])
+    size = c.input_size_for(frames.shape[1:])      # the frames' aspect ratio kept (ModelConfig.input_size_for)
+    small = np.stack([_resize(f, *size) for f in frames])
     out = np.zeros((len(frames) - g, 6))
     with torch.inference_mode():
         for r in range(g):

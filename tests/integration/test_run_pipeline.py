@@ -196,3 +196,23 @@ def test_without_pair_figures_the_trajectory_is_the_same(runs, synth_short, tmp_
                       "--no-pair-figures", "--out", str(tmp_path / "vo"), "--quiet")
     assert rc == 2 and "pair_figures false needs backend vio" in err
     assert not (tmp_path / "vo").exists()
+
+
+def test_learned_mask_on_another_aspect_ratio(tmp_path, capsys, caplog):
+    """A KITTI-shaped sequence (620×188, square pixels): the shipped checkpoint runs at an input of its aspect
+    ratio (about the trained area, 10×34 cells) instead of refusing, says so once, keeps 51 % of the area, and
+    the VIO tracks (visual factors on most frames)."""
+    from ldyno.data.synthetic.config import SynthConfig
+    from ldyno.data.synthetic.generate import generate
+    seq = tmp_path / "wide"
+    generate(SynthConfig(seed=12, duration_s=3.0, still_s=0.5, ramp_s=0.5, width=620, height=188, format="kitti"),
+             seq, progress=False)
+    with caplog.at_level("WARNING"):
+        rc, _, _ = _run(capsys, "run", "--dataset", "kitti", "--path", str(seq), "--out", str(tmp_path / "r"),
+                        "--quiet")
+    assert rc == 0
+    told = [r.getMessage() for r in caplog.records if "not of the model input's aspect ratio" in r.getMessage()]
+    assert len(told) == 1 and "10x34 cells" in told[0]
+    rec = json.loads((tmp_path / "r" / "metrics.json").read_text())
+    assert rec["frames"] == 61 and abs(rec["search_space_ratio"] - 0.51) < 0.02
+    assert rec["visual_factors"] > 30 and rec["smoother_resets"] == 0

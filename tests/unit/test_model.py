@@ -71,7 +71,7 @@ def test_attention_is_spatial_and_local(seed):
     assert d[inside].mean() > 5 * d[far].mean(), (d[inside].mean(), d[far].mean())
 
 
-def test_scorer_resizes_full_size_frames_and_refuses_other_aspect():
+def test_scorer_resizes_full_size_frames_and_keeps_other_aspect_ratios():
     torch.manual_seed(0)
     cfg = ModelConfig()
     scorer = AttentionScorer(LdynoNet(cfg))
@@ -81,12 +81,32 @@ def test_scorer_resizes_full_size_frames_and_refuses_other_aspect():
     import cv2
     small = [cv2.resize(b, (cfg.input_width, cfg.input_height), interpolation=cv2.INTER_AREA) for b in (big0, big1)]
     np.testing.assert_allclose(scorer.scores(big0, big1), scorer.scores(*small), rtol=1e-6)
-    with pytest.raises(InputError, match="1241x376 but the checkpoint's model expects 384x240"):
-        scorer.scores(np.zeros((376, 1241), np.uint8), np.zeros((376, 1241), np.uint8))
+    assert scorer.grid_for((480, 752)) == cfg.grid_shape == (15, 24)
+    # another aspect ratio: an input of about the same area with the frame's shape, each side a multiple of 16
+    assert cfg.input_size_for((376, 1241)) == (544, 160) and scorer.grid_for((376, 1241)) == (10, 34)
+    assert cfg.input_size_for((512, 512)) == (304, 304)
+    kitti = rng.integers(0, 256, (2, 376, 1241), dtype=np.uint8)
+    s = scorer.scores(kitti[0], kitti[1])
+    assert s.shape == (10, 34) and abs(s.sum() - 1.0) < 1e-9 and np.all(s > 0)
+    wide = [torch.from_numpy(cv2.resize(k, (544, 160), interpolation=cv2.INTER_AREA)).float().div(255)[None, None]
+            for k in kitti]
+    with torch.inference_mode():
+        direct = scorer.model.attend(*wide)[0][0].double().numpy()
+    np.testing.assert_allclose(s, direct / direct.sum(), rtol=1e-6)      # = the network on the resized pair
     with pytest.raises(InputError, match="previous frame"):
         scorer.scores(np.zeros((480, 752)), big1)
     with pytest.raises(InputError, match="previous frame is 376x240"):
         scorer.scores(np.zeros((240, 376), np.uint8), big1)
+    with pytest.raises(InputError, match="smaller than one 16-pixel cell"):
+        scorer.scores(np.zeros((8, 752), np.uint8), np.zeros((8, 752), np.uint8))
+
+
+def test_position_encoding_of_the_trained_grid_is_the_buffer():
+    torch.manual_seed(0)
+    net = LdynoNet(ModelConfig()).attention
+    assert net._position(15, 24) is net.pos
+    other = net._position(10, 34)
+    assert other.shape == (340, net.pos.shape[1]) and net._position(10, 34) is other     # cached
 
 
 def test_ema_smoothing():

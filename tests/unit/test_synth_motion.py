@@ -185,3 +185,16 @@ def test_fisheye_camera_config_and_scaling():
     np.testing.assert_array_equal(cam.distortion, [0.003482389402, 0.000715034845, -0.002053236141, 0.000202936736])
     pin = simulate_motion(dataclasses.replace(cfg, duration_s=0.1, distort=False)).camera
     assert pin.distortion_model == "none" and np.array_equal(pin.K, cam.K)
+
+
+def test_other_aspect_ratios_keep_square_pixels():
+    """Both focal lengths scale with the width: a KITTI-shaped render has fx ≈ fy (EuRoC cam0's 458.654 / 457.296
+    ratio) and the horizontal field of view of the 752-px one; the principal point keeps its relative place."""
+    from ldyno.data.synthetic.motion import EUROC_CAM0_K, synth_camera
+    cam = synth_camera(SynthConfig(width=1240, height=376))
+    s = 1240 / 752
+    np.testing.assert_allclose([cam.K[0, 0], cam.K[1, 1]], EUROC_CAM0_K[[0, 1], [0, 1]] * s, rtol=1e-12)
+    np.testing.assert_allclose([cam.K[0, 2], cam.K[1, 2]],
+                               [(367.215 + 0.5) * s - 0.5, (248.375 + 0.5) * 376 / 480 - 0.5], rtol=1e-12)
+    half = synth_camera(SynthConfig(width=376, height=240))    # the same aspect: a plain half-resolution scaling
+    np.testing.assert_allclose(np.diag(half.K)[:2], np.diag(EUROC_CAM0_K)[:2] / 2, rtol=1e-12)

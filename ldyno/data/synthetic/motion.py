@@ -237,13 +237,16 @@ def synth_camera(cfg: SynthConfig) -> CameraModel:
     keeps the intrinsics and drops the distortion (pinhole).
 
     Scaling keeps pixel centres consistent (``c' = (c + 0.5)·s - 0.5``), so a low-resolution render
-    is the area-downsampled full-resolution one.
+    is the area-downsampled full-resolution one. The focal lengths scale with the width alone, so pixels stay
+    square on another aspect ratio too (the horizontal field of view is kept; a 1240×376 render has KITTI's
+    shape, fx ≈ fy ≈ 756 px and 28° vertically, against KITTI's 721 px and 29°); the principal point keeps its
+    relative place.
     """
     base_K, base_dist = (EUROC_CAM0_K, EUROC_CAM0_RADTAN) if cfg.camera == "radtan" else (FISHEYE_K, FISHEYE_KB4)
     sx, sy = cfg.width / EUROC_CAM0_SIZE[0], cfg.height / EUROC_CAM0_SIZE[1]
     K = base_K.copy()
     K[0, 0] *= sx
-    K[1, 1] *= sy
+    K[1, 1] *= sx
     K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
     K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
     if cfg.distort:
