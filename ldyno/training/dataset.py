@@ -56,7 +56,8 @@ def label_precision_recall(counts: dict) -> dict:
 
 
 def load_sequence_data(seq: Sequence, cfg: TrainConfig, *, progress: bool = False, estimate=None) -> SequenceData:
-    """Decode every frame once, resize it to the model input, and build targets (and labels if needed).
+    """Decode every frame once, resize it to the model input (``ModelConfig.input_size_for``: of the frames'
+    aspect ratio when theirs is not the input's, as ``run`` does), and build targets (and labels if needed).
     ``estimate``: the proxies' start states (cfg.proxy_init "vio"/"estimate"), None = computed here."""
     images = seq.require_images()
     if len(images) < cfg.window + 1:
@@ -69,13 +70,16 @@ def load_sequence_data(seq: Sequence, cfg: TrainConfig, *, progress: bool = Fals
                             "consistent_static"), 0) if want_labels and images.has_dynamic_mask else None
     cc = cfg.consistency
     orb = create_detector("orb", DetectorConfig(max_keypoints=cc.orb_features)) if want_labels else None
-    frames = np.empty((len(images), mc.input_height, mc.input_width), np.uint8)
+    hw = (seq.camera.height, seq.camera.width)
+    in_w, in_h = mc.input_size_for(hw)       # the model input, or one of the frames' aspect ratio (as run's)
+    grid = mc.grid_for(hw)
+    frames = np.empty((len(images), in_h, in_w), np.uint8)
     targets, weights = [], []
     recent: deque = deque(maxlen=max(cc.label_gaps))   # features of the last max(label_gaps) frames
     T_rel = T_from_rel6(proxy6.astype(np.float64))  # (F−1, 4, 4) proxy T_cam_k_cam_k+1
     for i in tqdm(range(len(images)), desc=f"load {seq.name}", disable=not progress, leave=False):
         img = images.load(i)
-        frames[i] = resize_frame(img, mc.input_width, mc.input_height)
+        frames[i] = resize_frame(img, in_w, in_h)
         if want_labels:
             cur = orb.detect(img, None, None)
             if recent:
@@ -87,7 +91,7 @@ def load_sequence_data(seq: Sequence, cfg: TrainConfig, *, progress: bool = Fals
                     k0 = ref.keypoints_px[ij[:, 0]].astype(np.float64)
                     k1 = cur.keypoints_px[ij[:, 1]].astype(np.float64)
                     rel = rel6_from_T(np.linalg.multi_dot([np.eye(4), *T_rel[src:i]]) if gap > 1 else T_rel[src])
-                    c, n = cell_counts(k0, k1, seq.camera, rel, mc.grid_shape, cc)
+                    c, n = cell_counts(k0, k1, seq.camera, rel, grid, cc)
                     n_cons, n_inc = n_cons + c, n_inc + n
                     if counts is not None and len(k1):
                         _count_labels(counts, k0, k1, seq, rel, i, src, cc)

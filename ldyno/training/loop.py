@@ -207,6 +207,11 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequence
         load_sequence_data(s, cfg, progress=progress and info.is_main,
                            estimate=cached_vio_estimate(s, cache) if cfg.proxy_init == "vio" else None)
         for s in sequences]
+    shapes = {d.frames.shape[1:] for d in data}
+    if len(shapes) > 1:              # windows of several sequences share a batch
+        raise InputError("training sequences of different aspect ratios give different network inputs (" +
+                         ", ".join(f"{d.name}: {d.frames.shape[2]}x{d.frames.shape[1]}" for d in data) +
+                         "); train on sequences of one shape (frames within 10 % of one aspect ratio)")
     counts = [d.label_counts for d in data if d.label_counts is not None]
     label_quality = label_precision_recall({k: sum(c[k] for c in counts) for k in counts[0]}) if counts else None
     if label_quality is not None and info.is_main:

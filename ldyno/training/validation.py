@@ -54,17 +54,19 @@ def load_validation_sequence(seq: Sequence, cfg: TrainConfig, *, orb_features: i
     mc = cfg.model
     orb = create_detector("orb", DetectorConfig(max_keypoints=orb_features))
     hw = (seq.camera.height, seq.camera.width)
-    frames = np.empty((len(images), mc.input_height, mc.input_width), np.uint8)
+    in_w, in_h = mc.input_size_for(hw)       # as run's scorer resizes these frames
+    grid = mc.grid_for(hw)
+    frames = np.empty((len(images), in_h, in_w), np.uint8)
     cells, dyn, ratios = [], [], []
     for i in range(len(images)):
         img = images.load(i)
-        frames[i] = resize_frame(img, mc.input_width, mc.input_height)
+        frames[i] = resize_frame(img, in_w, in_h)
         kp = orb.detect(img, None, None).keypoints_px.astype(np.float64).reshape(-1, 2)
         mask = images.load_dynamic_mask(i).astype(bool)
         r, c = keypoint_pixels(kp, mask.shape)
         d = mask[r, c]
-        row, col = keypoint_cells(kp, mc.grid_shape, hw)
-        cells.append(row * mc.grid_shape[1] + col)
+        row, col = keypoint_cells(kp, grid, hw)
+        cells.append(row * grid[1] + col)
         dyn.append(d)
         if len(kp):
             ratios.append(float(d.mean()))

@@ -133,3 +133,19 @@ def test_cli_train_and_bad_input(seq, tmp_path, capsys):
     assert main(argv[:-2] + ["--force", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and "unknown key 'widht'" in err[0]
+
+
+def test_frames_of_another_aspect_ratio_train_at_their_shape(seq, tiny_euroc, tmp_path):
+    """As run's scorer does, training resizes frames of another aspect ratio to an input of their shape (the
+    labels on that grid), and refuses to mix shapes in one batch."""
+    from ldyno.training.dataset import load_sequence_data
+    wide = open_sequence("euroc", tiny_euroc("wide", n_frames=14, extras=True, width=64, height=24))
+    cfg = _cfg()
+    assert cfg.model.input_size_for((24, 64)) == (48, 16) and cfg.model.grid_for((24, 64)) == (2, 6)
+    data = load_sequence_data(wide, cfg)
+    assert data.frames.shape == (14, 16, 48) and data.cell_target.shape[1:] == (2, 6)
+    assert load_sequence_data(seq, cfg).frames.shape == (14, 24, 32)        # the model input's own shape
+    r = train(cfg, [wide], tmp_path / "w", progress=False, device="cpu")
+    assert len(r.rows) == 2
+    with pytest.raises(InputError, match=r"different aspect ratios.*seq: 32x24.*wide: 48x16"):
+        train(cfg, [seq, wide], tmp_path / "m", progress=False, device="cpu")
