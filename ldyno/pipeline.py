@@ -29,7 +29,7 @@ from frontend.geometry import GeometryConfig
 from frontend.tracking import KltConfig
 from ldyno.data import Sequence, open_sequence
 from ldyno.data.rosbag import BagConfig
-from ldyno.model.config import check_temporal_rule
+from ldyno.model.config import ModelConfig, check_temporal_rule
 from ldyno.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -39,7 +39,6 @@ BACKENDS = ("vio", "vo", "imu")
 INITS = ("auto", "still", "motion", "groundtruth")
 NO_VISUAL_REASONS = ("low_parallax", "too_few_inliers", "gated", "no_result")
 SHIPPED_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "ldyno_synth.pt"
-DEFAULT_RANDOM_GRID = (15, 24)  # block grid of the random mask when no checkpoint fixes one (= ModelConfig's)
 
 
 @dataclass(frozen=True)
@@ -230,7 +229,9 @@ class _MaskMaker:
         self.seq = seq
         self.hw = image_hw
         self.scorer = None
-        self.grid = DEFAULT_RANDOM_GRID
+        # the random control's blocks: the default model's grid on these frames (the shipped checkpoint's; on
+        # another aspect ratio the grid the learned mask gets there, ModelConfig.grid_for)
+        self.grid = ModelConfig().grid_for(image_hw)
         if cfg.mask == "learned":
             from ldyno.model.inference import AttentionScorer
             ckpt = Path(cfg.checkpoint) if cfg.checkpoint else SHIPPED_CHECKPOINT

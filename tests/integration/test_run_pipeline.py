@@ -216,3 +216,8 @@ def test_learned_mask_on_another_aspect_ratio(tmp_path, capsys, caplog):
     rec = json.loads((tmp_path / "r" / "metrics.json").read_text())
     assert rec["frames"] == 61 and abs(rec["search_space_ratio"] - 0.51) < 0.02
     assert rec["visual_factors"] > 30 and rec["smoother_resets"] == 0
+    from ldyno.data import open_sequence
+    from ldyno.pipeline import RunConfig, _MaskMaker
+    wide = open_sequence("kitti", seq)
+    for mask in ("learned", "random"):                 # the fair control's blocks are the learned mask's
+        assert _MaskMaker(RunConfig(mask=mask), wide, (188, 620)).grid == (10, 34)
