@@ -36,7 +36,7 @@ class AttentionNet(nn.Module):
         m, n = cfg.grid_shape
         self.register_buffer("pos", sinusoidal_position_encoding(m, n, c), persistent=False)
         self._grid = (m, n)
-        self._pos_other: dict[tuple[int, int], torch.Tensor] = {}   # encodings of other grids (other aspect ratios)
+        self._pos_other: dict[tuple, torch.Tensor] = {}   # encodings of other grids (other aspect ratios)
         self.pos_proj = nn.Linear(c, c)
         layer = nn.TransformerEncoderLayer(c, cfg.attention_heads, cfg.attention_ff, dropout=0.0,
                                            batch_first=True, norm_first=True)
@@ -58,9 +58,9 @@ class AttentionNet(nn.Module):
     def _position(self, m: int, n: int) -> torch.Tensor:
         """(M·N, C) position encoding of an M×N grid: the trained grid's buffer, or the same formula (rows and
         columns each spanning [0, π)) on another grid."""
-        if self.pos.shape[0] == m * n and (m, n) == self._grid:
+        if (m, n) == self._grid:
             return self.pos
-        key = (m, n)
+        key = (m, n, self.pos.device)      # the device too: the module may have moved since
         if key not in self._pos_other:
             self._pos_other[key] = sinusoidal_position_encoding(m, n, self.pos.shape[1]).to(self.pos.device)
         return self._pos_other[key]

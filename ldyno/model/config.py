@@ -17,8 +17,9 @@ class ModelConfig:
     """Shape and size of LdynoNet (FeatureNet → AttentionNet → PoseNet). Defaults: the shipped checkpoint's shape,
     ≈0.3 M parameters."""
 
-    input_width: int = 384        # frames are resized to this width before the network (752 → 384, ≈2×; the
-                                  #   shipped checkpoint's: 192×120 with stride 8 and two stages costs the same)
+    input_width: int = 384        # frames are resized to this width before the network (752 → 384, ≈2×), the
+                                  #   shipped checkpoint's (the former default, 192×120 with stride 8 and two
+                                  #   encoder stages, costs about the same)
     input_height: int = 240       # ... and this height (480 → 240); must be a multiple of `stride`
     pair_gap: int = 1             # frames between the two images of a pair: the net sees frame k−pair_gap with frame
                                   #   k (at 20 Hz a gap of 1 is 50 ms of motion)

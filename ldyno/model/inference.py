@@ -27,7 +27,6 @@ from ldyno.model.net import LdynoNet
 log = logging.getLogger(__name__)
 
 
-
 def _resize(img: np.ndarray, width: int, height: int) -> np.ndarray:
     import cv2
     if img.shape == (height, width):
