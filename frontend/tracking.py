@@ -73,6 +73,11 @@ class KltConfig:
                                      #   test sequence, learned mask: 52 of 60 frames without a visual factor at no
                                      #   limit or 3, 25 at 2.5 or 2; ATE 0.20 / 0.11 / 0.07 m)
 
+    def seeds_at_keypoints(self, masked: bool) -> bool:
+        """Whether new tracks start at the detector's keypoints (else at Shi–Tomasi corners) on a frame with a
+        keep mask (``masked``) or without one."""
+        return not (self.seed_corners == "always" or (self.seed_corners == "masked" and masked))
+
     def __post_init__(self) -> None:
         if not self.max_seed_stretch >= 1.0:
             raise FrontendError(f"KltConfig.max_seed_stretch must be >= 1, got {self.max_seed_stretch}")
@@ -123,8 +128,7 @@ class KltTracker:
                 keep &= out < n_end
             ids, pts, out = ids[keep], pts[keep], out[keep]
         seeds = np.asarray(keypoints_px, np.float32).reshape(-1, 2)
-        corners = self.config.seed_corners == "always" or (self.config.seed_corners == "masked" and mask is not None)
-        if corners and len(ids) < self.config.max_tracks:
+        if not self.config.seeds_at_keypoints(mask is not None) and len(ids) < self.config.max_tracks:
             seeds = shi_tomasi_corners(img, mask, 2 * self.config.max_tracks, self.config.min_distance_px)
         ids, pts = self._seed(ids, pts, seeds, (h, w))
         out = np.concatenate([out, np.zeros(len(ids) - len(out), np.int32)])    # new tracks start inside the mask

@@ -91,7 +91,7 @@ class RunConfig:
                                            #   ratio from depth, homography reprojection error, keypoints on moving
                                            #   objects). false (vio with KLT tracks only): the estimator's own work
                                            #   alone, the same trajectory; the detector then runs only where it
-                                           #   seeds the tracks (no mask, or klt.seed_corners never), and those
+                                           #   seeds the tracks (KltConfig.seeds_at_keypoints), and those
                                            #   metrics are null (800 frames of the V1_01 replay: 29 s of CPU
                                            #   instead of 62)
     first_frame: int = 0                   # index of the first cam0 frame used
@@ -486,8 +486,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
     skipped: list[int] = []        # loop positions of frames that did not decode (skipped; the IMU bridges them)
     prev_k = None
     # without the figures the detector's keypoints matter only where they seed the KLT tracks
-    seeds_from_detector = cfg.klt.seed_corners == "never" or (cfg.klt.seed_corners == "masked" and cfg.mask == "none")
-    detect = (detector.detect if figures or seeds_from_detector else
+    detect = (detector.detect if figures or cfg.klt.seeds_at_keypoints(cfg.mask != "none") else
               (lambda img, mask: detectors.empty_features(detector.dim, detector.binary)))
     mask_stream = masks.ahead(frames, idx, detect,            # mask + detection (+ KLT tracks) one frame ahead
                               track=klt_step if vio is not None and klt_tracker is not None else None)

@@ -21,7 +21,7 @@ from ldyno.config import dump_yaml, merge, to_dict
 from ldyno.data.sequence import Sequence
 from ldyno.errors import InputError
 from ldyno.model.checkpoint import checkpoint_bytes, load_checkpoint, model_from_checkpoint, weights_sha256
-from ldyno.model.config import config_differences
+from ldyno.model.config import MAX_ASPECT_MISMATCH, config_differences
 from ldyno.model.net import LdynoNet
 from ldyno.outdir import atomic_write_bytes, atomic_write_text
 from ldyno.training import ddp
@@ -211,7 +211,8 @@ def _train(cfg, sequences, out, resume, force, dev, info, progress, val_sequence
     if len(shapes) > 1:              # windows of several sequences share a batch
         raise InputError("training sequences of different aspect ratios give different network inputs (" +
                          ", ".join(f"{d.name}: {d.frames.shape[2]}x{d.frames.shape[1]}" for d in data) +
-                         "); train on sequences of one shape (frames within 10 % of one aspect ratio)")
+                         f"); train on sequences of one shape (frames within {MAX_ASPECT_MISMATCH * 100:g} % of one aspect "
+                         "ratio)")
     counts = [d.label_counts for d in data if d.label_counts is not None]
     label_quality = label_precision_recall({k: sum(c[k] for c in counts) for k in counts[0]}) if counts else None
     if label_quality is not None and info.is_main:
