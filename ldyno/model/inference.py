@@ -27,7 +27,9 @@ from ldyno.model.net import LdynoNet
 log = logging.getLogger(__name__)
 
 
-def _resize(img: np.ndarray, width: int, height: int) -> np.ndarray:
+def resize_frame(img: np.ndarray, width: int, height: int) -> np.ndarray:
+    """uint8 H×W frame → uint8 height×width (area interpolation; identity when already that size): what the
+    network sees, in run and in training alike."""
     import cv2
     if img.shape == (height, width):
         return img
@@ -131,7 +133,7 @@ class AttentionScorer:
         """Attention of the next frame of a sequence, paired with the frame ``pair_gap`` calls before it (the
         oldest one seen so far near the start; the frame itself on the first call). (M, N), sums to 1."""
         self._check(img, "frame")
-        small = _resize(img, *self._input_size(img))    # resized once: it is the next pairs' first frame too
+        small = resize_frame(img, *self._input_size(img))    # resized once: it is the next pairs' first frame too
         prev, prev_small = self._history[0] if self._history else (img, small)
         self._check_same_size(prev, img)
         out = self._pair_scores(prev_small, small)
@@ -157,7 +159,7 @@ class AttentionScorer:
         self._check(img, "frame")
         self._check_same_size(prev_img, img)
         size = self._input_size(img)
-        return self._pair_scores(_resize(prev_img, *size), _resize(img, *size))
+        return self._pair_scores(resize_frame(prev_img, *size), resize_frame(img, *size))
 
     def _pair_scores(self, prev_small: np.ndarray, small: np.ndarray) -> np.ndarray:
         """:meth:`scores` of a pair already resized to the model input."""
@@ -220,7 +222,7 @@ def predict_relative_poses(checkpoint: str | Path, frames: np.ndarray, window: i
     if len(frames) <= g:
         raise InputError(f"{len(frames)} frames hold no pair {g} frames apart (model.pair_gap)", checkpoint)
     size = c.input_size_for(frames.shape[1:])      # the frames' aspect ratio kept (ModelConfig.input_size_for)
-    small = np.stack([_resize(f, *size) for f in frames])
+    small = np.stack([resize_frame(f, *size) for f in frames])
     out = np.zeros((len(frames) - g, 6))
     with torch.inference_mode():
         for r in range(g):

@@ -6,7 +6,6 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 import torch
 from tqdm import tqdm
@@ -15,6 +14,7 @@ from frontend.detectors import DetectorConfig, create_detector
 from frontend.matching import match
 from ldyno.data.sequence import Sequence
 from ldyno.errors import InputError
+from ldyno.model.inference import resize_frame
 from ldyno.training.config import AugmentConfig, TrainConfig
 from ldyno.training.consistency import cell_counts, cell_targets
 from ldyno.training.geometry import T_from_rel6, compose_over_gap, rel6_from_T
@@ -34,13 +34,6 @@ class SequenceData:
     label_counts: dict | None = None   # labelled matches vs the renderer's dynamic mask (a report, never a target):
                                        # {inconsistent_dynamic, inconsistent_static, consistent_dynamic,
                                        #  consistent_static}; None without labels or dynamic masks
-
-
-def resize_frame(img: np.ndarray, width: int, height: int) -> np.ndarray:
-    """uint8 H×W frame → uint8 height×width (area interpolation; identity when already that size)."""
-    if img.shape == (height, width):
-        return img
-    return cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA)
 
 
 def uses_labels(cfg: TrainConfig) -> bool:

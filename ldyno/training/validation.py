@@ -34,7 +34,7 @@ from ldyno.data.sequence import Sequence
 from ldyno.errors import InputError
 from ldyno.model.inference import TemporalScoreFilter
 from ldyno.training.config import TrainConfig
-from ldyno.training.dataset import resize_frame
+from ldyno.model.inference import resize_frame
 
 
 @dataclass
