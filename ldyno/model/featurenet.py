@@ -40,6 +40,22 @@ class FeatureNet(nn.Module):
         returns: (B, C, M, N) with M = H / stride, N = W / stride.
         """
         b = img0.shape[0]
-        f = self.encoder(torch.cat([img0, img1], 0) - 0.5)   # (2B, c, H/4, W/4), shared weights
-        f0, f1 = f[:b], f[b:]
+        f = self.encode(torch.cat([img0, img1], 0))          # (2B, c, H/4, W/4), shared weights
+        return self.fuse_pair(f[:b], f[b:])
+
+    def encode(self, img: torch.Tensor) -> torch.Tensor:
+        """One image's half of the siamese encoder (a sequence encodes each frame once: it is the second image of
+        one pair and the first of the next).
+
+        img: (B, 1, H, W) float in [0, 1].
+        returns: (B, c, H/4, W/4), c = the last encoder stage's channels.
+        """
+        return self.encoder(img - 0.5)
+
+    def fuse_pair(self, f0: torch.Tensor, f1: torch.Tensor) -> torch.Tensor:
+        """Pair feature map from two encoded images.
+
+        f0, f1: (B, c, H/4, W/4) from :meth:`encode` (frames k and k+1).
+        returns: (B, C, M, N).
+        """
         return self.fuse(torch.cat([f0, f1, f1 - f0], 1))

@@ -14,6 +14,7 @@ from __future__ import annotations
 import logging
 import time
 from collections import deque
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -90,7 +91,7 @@ class AttentionScorer:
         self.device = torch.device(device)
         self.threads = threads
         self.source = source
-        self._history: deque = deque(maxlen=self.config.pair_gap)   # the last pair_gap (frame, resized frame)s
+        self._history: deque = deque(maxlen=self.config.pair_gap)   # the last pair_gap (frame, encoded frame)s
         self._told: set = set()          # input sizes other than the trained one already logged
 
     @classmethod
@@ -131,14 +132,19 @@ class AttentionScorer:
 
     def score_frame(self, img: np.ndarray) -> np.ndarray:
         """Attention of the next frame of a sequence, paired with the frame ``pair_gap`` calls before it (the
-        oldest one seen so far near the start; the frame itself on the first call). (M, N), sums to 1."""
+        oldest one seen so far near the start; the frame itself on the first call). (M, N), sums to 1.
+        Each frame is resized and encoded once (it is the first image of a later pair too): the same scores as
+        :meth:`scores` of the pair, bit for bit, at one encoder pass per frame instead of two (``LdynoNet.attend``,
+        which encodes both images as one batch, agrees to float rounding)."""
         self._check(img, "frame")
-        small = resize_frame(img, *self._input_size(img))    # resized once: it is the next pairs' first frame too
-        prev, prev_small = self._history[0] if self._history else (img, small)
-        self._check_same_size(prev, img)
-        out = self._pair_scores(prev_small, small)
-        self._history.append((img, small))
-        return out
+        small = resize_frame(img, *self._input_size(img))
+        with self._torch_threads():
+            enc = self.model.features.encode(self._tensor(small))
+            prev, prev_enc = self._history[0] if self._history else (img, enc)
+            self._check_same_size(prev, img)
+            s, _, _ = self.model.attend_encoded(prev_enc, enc)
+        self._history.append((img, enc))
+        return self.filter(s[0].double().cpu().numpy())
 
     def _check(self, img: np.ndarray, name: str) -> None:
         if not isinstance(img, np.ndarray) or img.dtype != np.uint8 or img.ndim != 2:
@@ -163,22 +169,31 @@ class AttentionScorer:
 
     def _pair_scores(self, prev_small: np.ndarray, small: np.ndarray) -> np.ndarray:
         """:meth:`scores` of a pair already resized to the model input."""
-        pair = np.stack([prev_small, small])
-        x = torch.from_numpy(pair).to(self.device).float().div_(255.0)[:, None]   # (2, 1, H, W)
+        with self._torch_threads():    # each image encoded on its own, as score_frame does: the same numbers
+            enc = self.model.features.encode
+            s, _, _ = self.model.attend_encoded(enc(self._tensor(prev_small)), enc(self._tensor(small)))
+        return self.filter(s[0].double().cpu().numpy())
+
+    def _tensor(self, small: np.ndarray) -> torch.Tensor:
+        """uint8 (H, W) or (B, H, W) network input(s) → float (B, 1, H, W) in [0, 1] on the model's device."""
+        x = torch.from_numpy(small if small.ndim == 3 else small[None]).to(self.device).float().div_(255.0)
+        return x[:, None]
+
+    @contextmanager
+    def _torch_threads(self):
+        """Inference on ``self.threads`` torch threads. Switching the count is expensive (the OpenMP pool is rebuilt:
+        ~25 ms per call here), so it only switches when it differs; callers that score many frames set it once
+        (run_sequence does)."""
         old = torch.get_num_threads()
-        # switching the thread count is expensive (the OpenMP pool is rebuilt: ~25 ms per call here), so
-        # only switch when it differs; callers that score many frames set it once (run_sequence does)
         switch = self.threads is not None and self.threads != old
         if switch:
             torch.set_num_threads(self.threads)
         try:
             with torch.inference_mode():
-                s, _, _ = self.model.attend(x[:1], x[1:])
+                yield
         finally:
             if switch:
                 torch.set_num_threads(old)
-        return self.filter(s[0].double().cpu().numpy())
-
 
 def benchmark(threads: int = 1, n: int = 50, checkpoint: str | Path | None = None, warmup: int = 5,
               frame_hw: tuple[int, int] = (480, 752), seed: int = 0) -> dict[str, float]:

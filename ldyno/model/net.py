@@ -41,6 +41,15 @@ class LdynoNet(nn.Module):
         """
         return self.attention(self.features(img0, img1))
 
+    def attend_encoded(self, f0: torch.Tensor, f1: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:meth:`attend` of a pair whose images are already encoded (``self.features.encode``): the same numbers,
+        one encoder pass per frame of a sequence instead of two.
+
+        f0, f1: (B, c, H/4, W/4).
+        returns: scores (B, M, N), logits (B, M, N), descriptor (B, D).
+        """
+        return self.attention(self.features.fuse_pair(f0, f1))
+
     def forward(self, frames: torch.Tensor) -> NetOutput:
         """Poses and attention for windows.
 

@@ -302,6 +302,23 @@ def test_shipped_checkpoint_is_small_and_its_attention_is_real():
     assert d[inside].mean() > 3 * d[far].mean(), (d[inside].mean(), d[far].mean())
 
 
+def test_a_sequence_encodes_each_frame_once_with_the_same_scores():
+    """score_frame keeps each frame's encoder output for the next pair (one encoder pass per frame): the shipped
+    model on EuRoC-sized frames gives the pairwise scores bit for bit."""
+    scorer, pair = AttentionScorer.from_checkpoint(SHIPPED, threads=1), AttentionScorer.from_checkpoint(SHIPPED)
+    rng = np.random.default_rng(8)
+    base = cv2.GaussianBlur(rng.integers(0, 256, (480, 800), dtype=np.uint8), (0, 0), 2.0)
+    f = [np.ascontiguousarray(base[:, 6 * k: 6 * k + 752]) for k in range(4)]
+    calls = []
+    hook = scorer.model.features.encoder.register_forward_hook(lambda m, i, o: calls.append(o.shape[0]))
+    try:
+        for k in range(4):
+            np.testing.assert_array_equal(scorer.score_frame(f[k]), pair.scores(f[max(k - 1, 0)], f[k]))
+    finally:
+        hook.remove()
+    assert calls == [1, 1, 1, 1]
+
+
 def test_pose_only_parameters_are_the_ones_logits_do_not_reach():
     """train freezes them for the consistency objective (DDP needs every trainable parameter to get a gradient)."""
     torch.manual_seed(0)
