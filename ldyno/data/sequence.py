@@ -281,8 +281,9 @@ def _read_image(path: Path, flag: int, dtype, width: int, height: int) -> np.nda
     InputError naming the file.
     """
     path = Path(path)
-    try:
-        buf = np.fromfile(str(path), dtype=np.uint8)
+    try:     # read() lets other threads run while it waits for the file (np.fromfile holds the GIL throughout)
+        with open(path, "rb") as fh:
+            buf = np.frombuffer(fh.read(), dtype=np.uint8)
     except FileNotFoundError:
         raise InputError("image file does not exist", path) from None
     except OSError as exc:
