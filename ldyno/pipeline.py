@@ -478,9 +478,10 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
     frames_log: Optional[list[FrameRecord]] = [] if record_frames else None
     fails_before = 0
     bar = _progress(len(idx), progress, f"run {cfg.detector}/{cfg.mask}/{cfg.backend}")
-    # decode the next frames (and the depth / dynamic masks the figures below read) in a background thread
+    # decode the next frames (and the depth / dynamic masks the figures below read) in a background thread; the
+    # depth serves the true-outlier figure only, which needs the ground-truth motion too
     figures = cfg.pair_figures
-    frames = images.prefetch(idx, depth=images.has_depth and figures,
+    frames = images.prefetch(idx, depth=images.has_depth and figures and has_gt,
                              dynamic_mask=images.has_dynamic_mask and (figures or cfg.mask == "oracle"),
                              skip_undecodable=not cfg.strict)
     skipped: list[int] = []        # loop positions of frames that did not decode (skipped; the IMU bridges them)
