@@ -48,6 +48,56 @@ def test_replay_keeps_the_real_imu_and_moves_the_flight_rigidly(replay: Path, eu
     t_img = seq.images.t_ns
     p = T[(gt.t_ns >= t_img[0]) & (gt.t_ns <= t_img[-1]), :3, 3]
     assert np.all(p > ROOM_MIN + 0.3) and np.all(p < ROOM_MAX - 0.3)
+    import yaml
+    assert yaml.safe_load((replay / "synth.yaml").read_text())["fit"]["room_m"] == [8.0, 6.0, 3.0]   # the default
+
+
+def _stretched_flight(src: Path, dst: Path, k: float) -> Path:
+    """The slice with its ground-truth flight stretched ×k in x and y about the start (positions and velocities;
+    the IMU no longer agrees with it, which rendering does not read): a flight far larger than the default room."""
+    import shutil
+    shutil.copytree(src, dst)
+    f = dst / "mav0/state_groundtruth_estimate0/data.csv"
+    header, *rows = f.read_text().splitlines()
+    v = np.array([[float(x) for x in r.split(",")[1:]] for r in rows])
+    v[:, :2] = v[0, :2] + k * (v[:, :2] - v[0, :2])
+    v[:, 7:9] *= k
+    f.write_text("\n".join([header] + [",".join([r.split(",")[0]] + [repr(float(x)) for x in row])
+                                        for r, row in zip(rows, v)]) + "\n")
+    return dst
+
+
+def test_a_flight_larger_than_the_room_gets_a_larger_room(euroc_micro: Path, tmp_path: Path):
+    """EuRoC's machine-hall flights do not fit in the 8 × 6 × 3 m room: the replay grows the room around the path
+    (the path plus 1.5 m each side, whole metres), keeps the furniture and the distractors clear of it, records the
+    room in synth.yaml, and renders frames that warp onto each other with their depth and poses."""
+    import yaml
+    from ldyno.data.synthetic.replay import GROWN_ROOM_PAD_M, WALL_MARGIN_M, _aabb_distance, plan_replay
+    from ldyno.data.synthetic.scene import room_bounds
+    src = _stretched_flight(euroc_micro, tmp_path / "big", 10.0)
+    cfg = ReplayConfig(source=str(src), duration_s=12.0)
+    _, motion, fit, scene = plan_replay(cfg)
+    lo, hi = room_bounds(fit.room_m)
+    t = motion.cam_t_ns
+    path = motion.T_world_cam(t)[:, :3, 3]
+    ext = path.max(0) - path.min(0)
+    assert fit.room_m[0] > 8.0 and fit.room_m[2] == 3.0
+    assert max(ext[:2]) > 12.0                                  # the stretched take-off: over 12 m in 12 s
+    assert np.all(path - lo >= WALL_MARGIN_M) and np.all(hi - path >= WALL_MARGIN_M)
+    pad = min((path[:, :2] - lo[:2]).min(), (hi[:2] - path[:, :2]).min())
+    assert pad >= GROWN_ROOM_PAD_M - 0.05                       # (frame poses are interpolated between samples)
+    for o in scene.objects:
+        if o.name == "room":
+            continue
+        assert np.all(o.bounds[0] >= lo - 1e-9) and np.all(o.bounds[1] <= hi + 1e-9), o.name
+        assert _aabb_distance(path, *o.bounds) >= cfg.clearance_m, o.name
+    assert len(scene.distractors) == 3
+    out = generate_replay(cfg, tmp_path / "r", progress=False)
+    assert yaml.safe_load((out / "synth.yaml").read_text())["fit"]["room_m"] == list(fit.room_m)
+    seq = open_sequence("euroc", out)
+    for k in (120, 200):                                     # take-off, flight
+        assert _median_warp_error(seq, k, k + 1) <= 3.0, k
+    assert _median_warp_error(seq, 200, 206) > 3.0           # a wrong pose does not warp
 
 
 def test_replay_frames_sit_on_imu_samples_at_20_hz(replay: Path, euroc_micro: Path, tmp_path: Path):

@@ -116,7 +116,8 @@ def add_synth_arguments(p: argparse.ArgumentParser) -> None:
                    help="pixel noise std in grey levels (default %(default)s)")
     p.add_argument("--replay", metavar="SEQ", default=None,
                    help="render along the real flight of the EuRoC folder SEQ (needs imu0 and "
-                        "state_groundtruth_estimate0), keeping its IMU unchanged; --distractors defaults to 3")
+                        "state_groundtruth_estimate0), keeping its IMU unchanged; --distractors defaults to 3; a "
+                        "flight larger than the 8x6x3 m room gets a larger room (recorded in synth.yaml)")
     p.add_argument("--cam-offset-ms", type=float, default=0.0,
                    help="with --replay: each frame this many ms after its IMU sample (default %(default)s)")
 

@@ -11,8 +11,11 @@ What is real and what is rendered:
   optionally ``cam_offset_ms`` later; the body pose at a frame time is the ground truth interpolated there
   (cubic Hermite position from the ground-truth velocities, slerp orientation).
 
-Fitting the flight into the room (:func:`fit_flight`): the rotation about z (5° steps) and shift that centre
-the camera path's bounding box in the room and maximise its clearance to the walls; static furniture the
+Fitting the flight into the room (:func:`place_flight`, :func:`fit_flight`): the rotation about z (5° steps) and
+shift that centre the camera path's bounding box in the room and maximise its clearance to the walls. A flight that
+keeps no ``WALL_MARGIN_M`` from the walls of the default 8 × 6 × 3 m room at any rotation (EuRoC's machine-hall
+flights) gets a larger room instead: at the rotation that needs the least floor, as long and wide (and, where the
+flight needs it, as high) as the path plus ``GROWN_ROOM_PAD_M`` on each side. Static furniture the
 camera passes within ``clearance_m`` of is left out, and each distractor whose swept volume comes that close
 is moved to the nearest free spot (0.25 m grid; turned by 90°, or on a shorter lane, if it fits only so),
 or left out when there is none. The fit is recorded in
@@ -33,12 +36,14 @@ from ldyno.config import dump_yaml
 from ldyno.data.sequence import CameraModel, GroundTruth, Sequence, quat_wxyz_to_matrix, matrix_to_quat_wxyz, slerp_wxyz
 from ldyno.data.synthetic.config import GENERATOR_VERSION, MAX_DISTRACTORS, SynthConfig
 from ldyno.data.synthetic.motion import synth_camera
-from ldyno.data.synthetic.scene import ROOM_MAX, ROOM_MIN, Scene, SceneObject, build_scene
+from ldyno.data.synthetic.scene import DEFAULT_ROOM_M, Scene, SceneObject, build_scene, room_bounds
 from ldyno.errors import InputError
 
 log = logging.getLogger(__name__)
 
 WALL_MARGIN_M = 0.3      # the camera path must stay at least this far from walls, floor and ceiling
+GROWN_ROOM_PAD_M = 1.5   # a room grown for a flight leaves this much between the path and each wall (and the
+                         #   ceiling, when the height has to grow; the floor stays where the flight's heights put it)
 GRID_STEP_M = 0.25       # search step when moving a distractor off the path
 LANE_SCALES = (1.0, 0.6, 0.35)  # a distractor that fits nowhere moves along a lane shrunk by these factors
 
@@ -81,6 +86,7 @@ class FlightFit:
     yaw_deg: float                   # rotation of the source world about z
     shift_m: tuple[float, float, float]  # then this translation
     wall_clearance_m: float          # smallest distance of the camera path to a wall, floor or ceiling
+    room_m: tuple[float, float, float]   # the room's length, width, height (the default 8 × 6 × 3, or grown)
     removed: tuple[str, ...]         # objects left out (too close to the path)
     moved: tuple[tuple[str, float, float, float, float], ...]  # distractors moved: (name, dx m, dy m,
                                      #   turn deg, lane scale)
@@ -164,26 +170,56 @@ def _boxes_overlap(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.nda
     return bool(np.all(a[0] - gap < b[1]) and np.all(b[0] - gap < a[1]))
 
 
-def fit_flight(cam_positions_src: np.ndarray, scene: Scene, clearance_m: float,
-               duration_s: float) -> tuple[FlightFit, Scene]:
-    """Place the camera path (N,3, source world) in the room and clear the scene around it (see module doc)."""
-    room_lo, room_hi = ROOM_MIN + WALL_MARGIN_M, ROOM_MAX - WALL_MARGIN_M
-    best = None
-    for yaw_deg in range(0, 360, 5):
+def place_flight(cam_positions_src: np.ndarray) -> tuple[float, np.ndarray, float, tuple[float, float, float]]:
+    """(yaw deg, shift (3,), wall clearance m, room (length, width, height) m) for the camera path (N,3, source
+    world): the default room when the path fits in it, else a grown one (see the module doc)."""
+    def placed(yaw_deg: int, room_m) -> tuple[float, np.ndarray, np.ndarray]:
         a = np.radians(yaw_deg)
         R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
         p = cam_positions_src @ R.T
         lo, hi = p.min(0), p.max(0)
-        shift = 0.5 * (ROOM_MIN + ROOM_MAX) - 0.5 * (lo + hi)
-        shift[2] = 0.0 if (lo[2] >= room_lo[2] and hi[2] <= room_hi[2]) else shift[2]   # keep real heights
+        room_lo, room_hi = room_bounds(room_m)
+        shift = 0.5 * (room_lo + room_hi) - 0.5 * (lo + hi)
+        inner_lo, inner_hi = room_lo + WALL_MARGIN_M, room_hi - WALL_MARGIN_M
+        shift[2] = 0.0 if (lo[2] >= inner_lo[2] and hi[2] <= inner_hi[2]) else shift[2]   # keep real heights
         q = p + shift
-        margin = float(min((q - ROOM_MIN).min(), (ROOM_MAX - q).min()))
+        return float(min((q - room_lo).min(), (room_hi - q).min())), shift, hi - lo
+
+    best = None
+    for yaw_deg in range(0, 360, 5):
+        margin, shift, _ = placed(yaw_deg, DEFAULT_ROOM_M)
         if best is None or margin > best[0] + 1e-9:
-            best = (margin, yaw_deg, shift, q)
-    margin, yaw_deg, shift, path = best
-    if margin < WALL_MARGIN_M:
-        raise InputError(f"the flight does not fit in the {ROOM_MAX[0] - ROOM_MIN[0]:g}×{ROOM_MAX[1] - ROOM_MIN[1]:g}×"
-                         f"{ROOM_MAX[2] - ROOM_MIN[2]:g} m room (best clearance {margin:.2f} m at yaw {yaw_deg}°)")
+            best = (margin, yaw_deg, shift)
+    if best[0] >= WALL_MARGIN_M:
+        return float(best[1]), best[2], best[0], DEFAULT_ROOM_M
+    grown = None
+    for yaw_deg in range(0, 360, 5):
+        ext = placed(yaw_deg, DEFAULT_ROOM_M)[2]
+        height = (DEFAULT_ROOM_M[2] if ext[2] <= DEFAULT_ROOM_M[2] - 2 * WALL_MARGIN_M
+                  else float(np.ceil(ext[2] + 2 * GROWN_ROOM_PAD_M)))
+        room = (*(float(max(d, np.ceil(e + 2 * GROWN_ROOM_PAD_M))) for d, e in zip(DEFAULT_ROOM_M[:2], ext[:2])),
+                height)
+        if grown is None or room[0] * room[1] < grown[1][0] * grown[1][1] - 1e-9:
+            grown = (yaw_deg, room)
+    yaw_deg, room = grown
+    margin, shift, _ = placed(yaw_deg, room)
+    if margin < WALL_MARGIN_M:     # cannot happen for a finite path: the room is the path plus the pad
+        raise InputError(f"the flight does not fit in a {room[0]:g}×{room[1]:g}×{room[2]:g} m room "
+                         f"(clearance {margin:.2f} m at yaw {yaw_deg}°)")
+    log.info("the flight needs a %g×%g×%g m room (the default is %g×%g×%g m)", *room, *DEFAULT_ROOM_M)
+    return float(yaw_deg), shift, margin, room
+
+
+def fit_flight(cam_positions_src: np.ndarray, scene_for_room, clearance_m: float,
+               duration_s: float) -> tuple[FlightFit, Scene]:
+    """Place the camera path (N,3, source world) in a room (:func:`place_flight`), build the scene of that room
+    (``scene_for_room(room_m)``) and clear it around the path (see the module doc)."""
+    yaw_deg, shift, margin, room_m = place_flight(cam_positions_src)
+    a = np.radians(yaw_deg)
+    R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    path = cam_positions_src @ R.T + shift
+    scene = scene_for_room(room_m)
+    room_lo, room_hi = room_bounds(room_m)
     kept: list[SceneObject] = []
     removed, moved = [], []
     statics = [o for o in scene.objects if o.pose is None]
@@ -197,8 +233,8 @@ def fit_flight(cam_positions_src: np.ndarray, scene: Scene, clearance_m: float,
                      key=lambda d: (d[0] ** 2 + d[1] ** 2, d[0], d[1]))
 
     def free(b: tuple[np.ndarray, np.ndarray]) -> bool:
-        return (_aabb_distance(path, *b) >= clearance_m and bool(np.all(b[0] >= ROOM_MIN + 0.05))
-                and bool(np.all(b[1] <= ROOM_MAX - 0.05)) and not any(_boxes_overlap(b, other) for other in placed))
+        return (_aabb_distance(path, *b) >= clearance_m and bool(np.all(b[0] >= room_lo + 0.05))
+                and bool(np.all(b[1] <= room_hi - 0.05)) and not any(_boxes_overlap(b, other) for other in placed))
 
     for o in scene.distractors:
         spot = None
@@ -222,7 +258,8 @@ def fit_flight(cam_positions_src: np.ndarray, scene: Scene, clearance_m: float,
             moved.append((o.name, float(dx), float(dy), float(turn_deg), float(lane)))
         kept.append(o)
         placed.append(o.bounds)
-    fit = FlightFit(float(yaw_deg), tuple(float(v) for v in shift), margin, tuple(removed), tuple(moved))
+    fit = FlightFit(float(yaw_deg), tuple(float(v) for v in shift), margin, tuple(float(v) for v in room_m),
+                    tuple(removed), tuple(moved))
     return fit, Scene(tuple(kept))
 
 
@@ -274,7 +311,8 @@ def plan_replay(cfg: ReplayConfig) -> tuple[Sequence, ReplayMotion, FlightFit, S
     scfg = cfg.synth_config()
     src_motion = ReplayMotion(gt, cam, t_cam)
     cam_pos = src_motion.T_world_cam(gt.t_ns[(gt.t_ns >= t_cam[0]) & (gt.t_ns <= t_cam[-1])])[:, :3, 3]
-    fit, scene = fit_flight(cam_pos, build_scene(scfg), cfg.clearance_m, float(src_motion.seconds(t_cam[-1])))
+    fit, scene = fit_flight(cam_pos, lambda room_m: build_scene(scfg, room_m), cfg.clearance_m,
+                            float(src_motion.seconds(t_cam[-1])))
     motion = ReplayMotion(transform_groundtruth(gt, fit.T_room_src), cam, t_cam)
     return seq, motion, fit, scene
 
@@ -293,6 +331,7 @@ def generate_replay(cfg: ReplayConfig, out: str | Path, force: bool = False, pro
     with atomic_dir(out, force) as tmp:
         meta = {"replay": dataclasses.asdict(cfg), "fit": {
             "yaw_deg": fit.yaw_deg, "shift_m": list(fit.shift_m), "wall_clearance_m": round(fit.wall_clearance_m, 4),
+            "room_m": list(fit.room_m),
             "removed": list(fit.removed), "moved": [list(m) for m in fit.moved]},
             "frames": int(len(motion.cam_t_ns))}
         (tmp / "synth.yaml").write_text(f"# ldyno-vio synthetic generator version {GENERATOR_VERSION} (replay)\n"

@@ -26,8 +26,16 @@ from ldyno.data.synthetic import textures as tx
 from ldyno.data.synthetic.config import SynthConfig
 from ldyno.data.synthetic.motion import STREAM_DISTRACTORS, STREAM_SCENE, component_rng
 
-ROOM_MIN = np.array([-4.0, -3.0, 0.0])
-ROOM_MAX = np.array([4.0, 3.0, 3.0])
+DEFAULT_ROOM_M = (8.0, 6.0, 3.0)   # the room's length (x), width (y) and height (z), metres
+
+
+def room_bounds(room_m: tuple[float, float, float] = DEFAULT_ROOM_M) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) corners of a room of ``room_m`` (length x, width y, height z): centred on x = y = 0, floor at z = 0."""
+    lx, ly, lz = (float(v) for v in room_m)
+    return np.array([-lx / 2, -ly / 2, 0.0]), np.array([lx / 2, ly / 2, lz])
+
+
+ROOM_MIN, ROOM_MAX = room_bounds()   # the default room: x ∈ [-4, 4], y ∈ [-3, 3], z ∈ [0, 3]
 TILE_M = 3.0            # large surfaces are cut into tiles of at most this size (per-tile mip level;
                         # 3 m rendered 25 % faster than 1.5 m with the same anti-aliasing error)
 ID_NONE, ID_STATIC = 0, 1   # id buffer values; distractor k (0-based) has id 2 + k
@@ -116,8 +124,23 @@ def _aabb(center, size) -> tuple[np.ndarray, np.ndarray]:
 # ---------------------------------------------------------------------------------- textures
 
 def _wall_texture(rng: np.random.Generator, width_m: float, texel_m: float, *, bricks_at=None,
-                  plain_at=None) -> np.ndarray:
-    """A painted wall: posters, pin boards, frames, switches, skirting; optional bricks / plain area."""
+                  plain_at=None, height_m: float = 3.0) -> np.ndarray:
+    """A painted wall: posters, pin boards, frames, switches, skirting; optional bricks / plain area. A wall
+    taller than 3 m (a room grown for a replayed flight) stacks the upper parts of further such walls above it."""
+    band = _wall_band(rng, width_m, texel_m, bricks_at=bricks_at, plain_at=plain_at)
+    above = []
+    left = height_m - 3.0
+    while left > 1e-9:
+        extra = _wall_band(rng, width_m, texel_m)
+        rows = min(extra.shape[0], max(1, int(round(left / texel_m))))
+        above.insert(0, extra[:rows])
+        left -= 3.0
+    return np.vstack(above + [band]) if above else band
+
+
+def _wall_band(rng: np.random.Generator, width_m: float, texel_m: float, *, bricks_at=None,
+               plain_at=None) -> np.ndarray:
+    """The bottom 3 m of a wall (:func:`_wall_texture`)."""
     h, w = _tex_size(width_m, 3.0, texel_m)
     px = 1.0 / texel_m
     img = np.clip(rng.uniform(150, 190) + 10 * tx.value_noise(rng, h, w, (int(0.8 * px), int(0.1 * px))),
@@ -183,8 +206,8 @@ def _wall_texture(rng: np.random.Generator, width_m: float, texel_m: float, *, b
     return tx.lit(img, rng, rng.uniform(0.85, 1.1))
 
 
-def _floor_texture(rng: np.random.Generator, texel_m: float) -> np.ndarray:
-    h, w = _tex_size(8.0, 6.0, texel_m)
+def _floor_texture(rng: np.random.Generator, texel_m: float, size_m: tuple[float, float] = (8.0, 6.0)) -> np.ndarray:
+    h, w = _tex_size(size_m[0], size_m[1], texel_m)
     px = 1.0 / texel_m
     img = tx.planks(rng, h, w, int(0.15 * px))
     # a rug with geometric patterns, and some clutter (papers, cables)
@@ -193,19 +216,25 @@ def _floor_texture(rng: np.random.Generator, texel_m: float) -> np.ndarray:
     tx.add_checker(rug, rw // 10, rh // 10, rw // 10 + int(0.5 * px), rh // 10 + int(0.5 * px), int(0.1 * px), 30, 200)
     y0, x0 = int(rng.uniform(2.0, 2.4) * px), int(rng.uniform(2.5, 3.2) * px)
     img[y0:y0 + rh, x0:x0 + rw] = rug
-    tx.add_rectangles(img, rng, 25, (0.08 * px, 0.35 * px), lo=180, hi=250)
+    tx.add_rectangles(img, rng, _per_area(25, size_m), (0.08 * px, 0.35 * px), lo=180, hi=250)
     return tx.lit(img, rng, 0.95, 0.3)
 
 
-def _ceiling_texture(rng: np.random.Generator, texel_m: float) -> np.ndarray:
-    h, w = _tex_size(8.0, 6.0, texel_m)
+def _per_area(n: int, size_m: tuple[float, float]) -> int:
+    """``n`` items of the default 8 × 6 m floor, scaled to a floor of ``size_m`` (n itself on the default)."""
+    return max(1, int(round(n * size_m[0] * size_m[1] / 48.0)))
+
+
+def _ceiling_texture(rng: np.random.Generator, texel_m: float, size_m: tuple[float, float] = (8.0, 6.0)
+                     ) -> np.ndarray:
+    h, w = _tex_size(size_m[0], size_m[1], texel_m)
     px = 1.0 / texel_m
     img = np.clip(205 + 6 * tx.value_noise(rng, h, w, (int(0.5 * px), int(0.05 * px))), 0, 255).astype(np.uint8)
     step = int(0.6 * px)
     img[::step, :] = 150
     img[:, ::step] = 150
-    for _ in range(10):  # lights and vents
-        x0, y0 = int(rng.uniform(0.3, 7.0) * px), int(rng.uniform(0.3, 5.0) * px)
+    for _ in range(_per_area(10, size_m)):  # lights and vents
+        x0, y0 = int(rng.uniform(0.3, size_m[0] - 1.0) * px), int(rng.uniform(0.3, size_m[1] - 1.0) * px)
         img[y0:y0 + int(0.3 * px), x0:x0 + int(1.1 * px)] = 250 if rng.random() < 0.6 else 90
     return tx.lit(img, rng, 1.0, 0.15)
 
@@ -242,21 +271,32 @@ def _pillar_tex(rng: np.random.Generator, texel_m: float):
 
 # ------------------------------------------------------------------------------------- scene
 
-def build_scene(cfg: SynthConfig) -> Scene:
-    """The room of ``cfg.scene`` with ``cfg.distractors`` movers; textures and paths from ``cfg.seed``."""
+def build_scene(cfg: SynthConfig, room_m: tuple[float, float, float] = DEFAULT_ROOM_M) -> Scene:
+    """The room of ``cfg.scene`` with ``cfg.distractors`` movers; textures and paths from ``cfg.seed``.
+
+    ``room_m``: the room's length, width and height (m). The default room is the one every ``synth`` sequence uses;
+    a replayed flight that does not fit in it gets a larger one (:mod:`.replay`): the walls then stand farther out
+    (their textures as wide as they are), the furniture along them keeps its place relative to the walls and its
+    size, and a taller room stacks more wall above the usual 3 m."""
     rng = component_rng(cfg.seed, STREAM_SCENE)
     objs: list[SceneObject] = []
     ez, ey = np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0])
     wall_tx = 0.005
+    lx, ly, lz = (float(v) for v in room_m)
+    if lx < DEFAULT_ROOM_M[0] or ly < DEFAULT_ROOM_M[1] or lz < DEFAULT_ROOM_M[2]:
+        raise ValueError(f"room {room_m} is smaller than the default {DEFAULT_ROOM_M}")
     room = [
-        face((0, 0, 0), ez, ey, 8.0, 6.0, _floor_texture(rng, 0.006)),
-        face((0, 0, 3), -ez, ey, 8.0, 6.0, _ceiling_texture(rng, 0.008)),
-        face((4, 0, 1.5), (-1, 0, 0), ez, 6.0, 3.0, _wall_texture(rng, 6.0, wall_tx, plain_at=(3.2, 5.6))),
-        face((-4, 0, 1.5), (1, 0, 0), ez, 6.0, 3.0, _wall_texture(rng, 6.0, wall_tx)),
-        face((0, 3, 1.5), (0, -1, 0), ez, 8.0, 3.0, _wall_texture(rng, 8.0, wall_tx, bricks_at=(4.4, 7.4))),
-        face((0, -3, 1.5), (0, 1, 0), ez, 8.0, 3.0, _wall_texture(rng, 8.0, wall_tx)),
+        face((0, 0, 0), ez, ey, lx, ly, _floor_texture(rng, 0.006, (lx, ly))),
+        face((0, 0, lz), -ez, ey, lx, ly, _ceiling_texture(rng, 0.008, (lx, ly))),
+        face((lx / 2, 0, lz / 2), (-1, 0, 0), ez, ly, lz,
+             _wall_texture(rng, ly, wall_tx, plain_at=(3.2, 5.6), height_m=lz)),
+        face((-lx / 2, 0, lz / 2), (1, 0, 0), ez, ly, lz, _wall_texture(rng, ly, wall_tx, height_m=lz)),
+        face((0, ly / 2, lz / 2), (0, -1, 0), ez, lx, lz,
+             _wall_texture(rng, lx, wall_tx, bricks_at=(4.4, 7.4), height_m=lz)),
+        face((0, -ly / 2, lz / 2), (0, 1, 0), ez, lx, lz, _wall_texture(rng, lx, wall_tx, height_m=lz)),
     ]
-    objs.append(SceneObject("room", ID_STATIC, tuple(room), None, (ROOM_MIN, ROOM_MAX)))
+    objs.append(SceneObject("room", ID_STATIC, tuple(room), None, room_bounds(room_m)))
+    sx, sy = lx / DEFAULT_ROOM_M[0], ly / DEFAULT_ROOM_M[1]    # furniture positions follow the walls
     furniture = [  # (name, centre of the base, size)
         ("pillar1", (0.7, 0.6), (0.3, 0.3, 3.0)),
         ("pillar2", (-0.8, -0.75), (0.3, 0.3, 3.0)),
@@ -270,7 +310,9 @@ def build_scene(cfg: SynthConfig) -> Scene:
     ]
     for name, (x, y), size in furniture:
         z0 = 0.9 if name == "crate_top" else 0.0
-        c = (x, y, z0 + size[2] / 2)
+        if name.startswith("pillar"):
+            size = (size[0], size[1], lz)          # floor to ceiling
+        c = (x * sx, y * sy, z0 + size[2] / 2)
         tex = _pillar_tex(rng, 0.003) if name.startswith("pillar") else _box_tex(rng, 0.004)
         objs.append(SceneObject(name, ID_STATIC, tuple(box(c, size, tex)), None, _aabb(c, size)))
     drng = component_rng(cfg.seed, STREAM_DISTRACTORS)
