@@ -215,6 +215,8 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     from ldyno.data.synthetic.generate import generate
     if args.cam_offset_ms:
         raise InputError("--cam-offset-ms applies only with --replay")
+    if args.room_m is not None:
+        raise InputError("--room-m applies only with --replay (the synthetic loop flies in the default room)")
     cfg = synth_config_from_args(args)
     out = generate(cfg, Path(args.out), force=args.force, progress=not args.quiet)
     print(f"wrote {out}")

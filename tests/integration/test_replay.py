@@ -210,3 +210,20 @@ def test_the_motion_start_runs_on_the_real_slice_and_refuses_a_still_camera(euro
                         str(replay), "--init", "motion", "--max-frames", "20", "--out", str(tmp_path / "o")],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "barely moves" in r.stderr.strip().splitlines()[-1]
+
+
+def test_a_larger_room_can_be_asked_for(euroc_micro: Path, tmp_path: Path):
+    """--room-m L W H: V1_01 in a 20 × 16 × 4 m hall (walls far out, as in EuRoC's machine hall); smaller than the
+    default or on the synthetic loop it is an error."""
+    from ldyno.data.synthetic.replay import plan_replay
+    from ldyno.data.synthetic.scene import room_bounds
+    _, motion, fit, scene = plan_replay(ReplayConfig(source=str(euroc_micro), room_m=(20, 16, 4)))
+    lo, hi = room_bounds(fit.room_m)
+    assert fit.room_m == (20.0, 16.0, 4.0) and np.allclose(scene.objects[0].bounds, (lo, hi))
+    p = motion.T_world_cam(motion.cam_t_ns)[:, :3, 3]
+    assert np.all(p > lo + 0.3) and np.all(p < hi - 0.3)
+    for bad in (["--replay", str(euroc_micro), "--room-m", "7", "6", "3"], ["--room-m", "20", "16", "4"]):
+        r = subprocess.run([sys.executable, "-m", "ldyno.cli", "synth", "--quiet", *bad, "--out", str(tmp_path / "o")],
+                           capture_output=True, text=True)
+        assert r.returncode == 2 and r.stderr.strip().splitlines()[-1].startswith("error: ") and "room" in r.stderr
+        assert not (tmp_path / "o").exists()

@@ -120,6 +120,9 @@ def add_synth_arguments(p: argparse.ArgumentParser) -> None:
                         "flight larger than the 8x6x3 m room gets a larger room (recorded in synth.yaml)")
     p.add_argument("--cam-offset-ms", type=float, default=0.0,
                    help="with --replay: each frame this many ms after its IMU sample (default %(default)s)")
+    p.add_argument("--room-m", type=float, nargs=3, metavar=("L", "W", "H"), default=None,
+                   help="with --replay: a room at least this long, wide and high, in m (default: 8 6 3, grown to fit "
+                        "the flight)")
 
 
 def synth_config_from_args(args: argparse.Namespace) -> SynthConfig:

@@ -60,6 +60,8 @@ class ReplayConfig:
     duration_s: float | None = None  # render only the first this many seconds of the flight (None = all)
     image_noise_std: float = 1.0     # std of seeded Gaussian pixel noise, in grey levels
     clearance_m: float = 0.5         # furniture and distractors stay at least this far from the camera path
+    room_m: tuple[float, float, float] | None = None   # the room at least this long, wide and high (m); None: the
+                                     #   default 8 × 6 × 3 m, grown to fit a flight that does not fit in it
 
     def __post_init__(self) -> None:
         src = "replay config"
@@ -73,6 +75,12 @@ class ReplayConfig:
             raise InputError(f"duration_s must be > 0, got {self.duration_s}", src)
         if self.image_noise_std < 0 or self.clearance_m < 0:
             raise InputError("image_noise_std and clearance_m must be >= 0", src)
+        if self.room_m is not None:
+            room = tuple(float(v) for v in self.room_m)
+            if len(room) != 3 or not all(np.isfinite(room)) or any(r < d for r, d in zip(room, DEFAULT_ROOM_M)):
+                raise InputError(f"room_m must be three finite lengths of at least {DEFAULT_ROOM_M} m "
+                                 f"(length, width, height), got {list(self.room_m)}", src)
+            object.__setattr__(self, "room_m", room)
 
     def synth_config(self) -> SynthConfig:
         """The synthetic-world settings the scene and renderer take (seed, distractors, noise)."""
@@ -170,9 +178,10 @@ def _boxes_overlap(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.nda
     return bool(np.all(a[0] - gap < b[1]) and np.all(b[0] - gap < a[1]))
 
 
-def place_flight(cam_positions_src: np.ndarray) -> tuple[float, np.ndarray, float, tuple[float, float, float]]:
+def place_flight(cam_positions_src: np.ndarray, room_m: tuple[float, float, float] = DEFAULT_ROOM_M
+                 ) -> tuple[float, np.ndarray, float, tuple[float, float, float]]:
     """(yaw deg, shift (3,), wall clearance m, room (length, width, height) m) for the camera path (N,3, source
-    world): the default room when the path fits in it, else a grown one (see the module doc)."""
+    world): the room ``room_m`` when the path fits in it, else a grown one (see the module doc)."""
     def placed(yaw_deg: int, room_m) -> tuple[float, np.ndarray, np.ndarray]:
         a = np.radians(yaw_deg)
         R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
@@ -187,18 +196,17 @@ def place_flight(cam_positions_src: np.ndarray) -> tuple[float, np.ndarray, floa
 
     best = None
     for yaw_deg in range(0, 360, 5):
-        margin, shift, _ = placed(yaw_deg, DEFAULT_ROOM_M)
+        margin, shift, _ = placed(yaw_deg, room_m)
         if best is None or margin > best[0] + 1e-9:
             best = (margin, yaw_deg, shift)
     if best[0] >= WALL_MARGIN_M:
-        return float(best[1]), best[2], best[0], DEFAULT_ROOM_M
+        return float(best[1]), best[2], best[0], tuple(room_m)
     grown = None
     for yaw_deg in range(0, 360, 5):
-        ext = placed(yaw_deg, DEFAULT_ROOM_M)[2]
-        height = (DEFAULT_ROOM_M[2] if ext[2] <= DEFAULT_ROOM_M[2] - 2 * WALL_MARGIN_M
+        ext = placed(yaw_deg, room_m)[2]
+        height = (room_m[2] if ext[2] <= room_m[2] - 2 * WALL_MARGIN_M
                   else float(np.ceil(ext[2] + 2 * GROWN_ROOM_PAD_M)))
-        room = (*(float(max(d, np.ceil(e + 2 * GROWN_ROOM_PAD_M))) for d, e in zip(DEFAULT_ROOM_M[:2], ext[:2])),
-                height)
+        room = (*(float(max(d, np.ceil(e + 2 * GROWN_ROOM_PAD_M))) for d, e in zip(room_m[:2], ext[:2])), height)
         if grown is None or room[0] * room[1] < grown[1][0] * grown[1][1] - 1e-9:
             grown = (yaw_deg, room)
     yaw_deg, room = grown
@@ -206,15 +214,15 @@ def place_flight(cam_positions_src: np.ndarray) -> tuple[float, np.ndarray, floa
     if margin < WALL_MARGIN_M:     # cannot happen for a finite path: the room is the path plus the pad
         raise InputError(f"the flight does not fit in a {room[0]:g}×{room[1]:g}×{room[2]:g} m room "
                          f"(clearance {margin:.2f} m at yaw {yaw_deg}°)")
-    log.info("the flight needs a %g×%g×%g m room (the default is %g×%g×%g m)", *room, *DEFAULT_ROOM_M)
+    log.info("the flight needs a %g×%g×%g m room (not %g×%g×%g m)", *room, *room_m)
     return float(yaw_deg), shift, margin, room
 
 
-def fit_flight(cam_positions_src: np.ndarray, scene_for_room, clearance_m: float,
-               duration_s: float) -> tuple[FlightFit, Scene]:
-    """Place the camera path (N,3, source world) in a room (:func:`place_flight`), build the scene of that room
-    (``scene_for_room(room_m)``) and clear it around the path (see the module doc)."""
-    yaw_deg, shift, margin, room_m = place_flight(cam_positions_src)
+def fit_flight(cam_positions_src: np.ndarray, scene_for_room, clearance_m: float, duration_s: float,
+               room_m: tuple[float, float, float] = DEFAULT_ROOM_M) -> tuple[FlightFit, Scene]:
+    """Place the camera path (N,3, source world) in a room of at least ``room_m`` (:func:`place_flight`), build the
+    scene of that room (``scene_for_room(room_m)``) and clear it around the path (see the module doc)."""
+    yaw_deg, shift, margin, room_m = place_flight(cam_positions_src, room_m)
     a = np.radians(yaw_deg)
     R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
     path = cam_positions_src @ R.T + shift
@@ -312,7 +320,7 @@ def plan_replay(cfg: ReplayConfig) -> tuple[Sequence, ReplayMotion, FlightFit, S
     src_motion = ReplayMotion(gt, cam, t_cam)
     cam_pos = src_motion.T_world_cam(gt.t_ns[(gt.t_ns >= t_cam[0]) & (gt.t_ns <= t_cam[-1])])[:, :3, 3]
     fit, scene = fit_flight(cam_pos, lambda room_m: build_scene(scfg, room_m), cfg.clearance_m,
-                            float(src_motion.seconds(t_cam[-1])))
+                            float(src_motion.seconds(t_cam[-1])), cfg.room_m or DEFAULT_ROOM_M)
     motion = ReplayMotion(transform_groundtruth(gt, fit.T_room_src), cam, t_cam)
     return seq, motion, fit, scene
 
@@ -375,4 +383,5 @@ def replay_config_from_args(args) -> ReplayConfig:
         raise InputError("--no-distortion does not apply to --replay (the replay keeps the source's camera)")
     return ReplayConfig(source=str(args.replay), seed=args.seed,
                         distractors=3 if args.distractors is None else args.distractors,
-                        cam_offset_ms=args.cam_offset_ms, duration_s=args.duration_s, image_noise_std=args.image_noise)
+                        cam_offset_ms=args.cam_offset_ms, duration_s=args.duration_s, image_noise_std=args.image_noise,
+                        room_m=None if getattr(args, "room_m", None) is None else tuple(args.room_m))
