@@ -137,12 +137,12 @@ class AttentionScorer:
         :meth:`scores` of the pair, bit for bit, at one encoder pass per frame instead of two (``LdynoNet.attend``,
         which encodes both images as one batch, agrees to float rounding)."""
         self._check(img, "frame")
+        prev, prev_enc = self._history[0] if self._history else (img, None)
+        self._check_same_size(prev, img)
         small = resize_frame(img, *self._input_size(img))
         with self._torch_threads():
             enc = self.model.features.encode(self._tensor(small))
-            prev, prev_enc = self._history[0] if self._history else (img, enc)
-            self._check_same_size(prev, img)
-            s, _, _ = self.model.attend_encoded(prev_enc, enc)
+            s, _, _ = self.model.attend_encoded(enc if prev_enc is None else prev_enc, enc)
         self._history.append((img, enc))
         return self.filter(s[0].double().cpu().numpy())
 
@@ -175,9 +175,8 @@ class AttentionScorer:
         return self.filter(s[0].double().cpu().numpy())
 
     def _tensor(self, small: np.ndarray) -> torch.Tensor:
-        """uint8 (H, W) or (B, H, W) network input(s) → float (B, 1, H, W) in [0, 1] on the model's device."""
-        x = torch.from_numpy(small if small.ndim == 3 else small[None]).to(self.device).float().div_(255.0)
-        return x[:, None]
+        """uint8 (H, W) network input → float (1, 1, H, W) in [0, 1] on the model's device."""
+        return torch.from_numpy(small).to(self.device).float().div_(255.0)[None, None]
 
     @contextmanager
     def _torch_threads(self):
@@ -194,6 +193,7 @@ class AttentionScorer:
         finally:
             if switch:
                 torch.set_num_threads(old)
+
 
 def benchmark(threads: int = 1, n: int = 50, checkpoint: str | Path | None = None, warmup: int = 5,
               frame_hw: tuple[int, int] = (480, 752), seed: int = 0) -> dict[str, float]:

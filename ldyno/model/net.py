@@ -42,8 +42,9 @@ class LdynoNet(nn.Module):
         return self.attention(self.features(img0, img1))
 
     def attend_encoded(self, f0: torch.Tensor, f1: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """:meth:`attend` of a pair whose images are already encoded (``self.features.encode``): the same numbers,
-        one encoder pass per frame of a sequence instead of two.
+        """:meth:`attend` of a pair whose images are already encoded (``self.features.encode``), so that a sequence
+        encodes each frame once instead of twice; the same numbers to float rounding (``attend`` encodes both images
+        as one batch).
 
         f0, f1: (B, c, H/4, W/4).
         returns: scores (B, M, N), logits (B, M, N), descriptor (B, D).

@@ -303,8 +303,10 @@ def test_shipped_checkpoint_is_small_and_its_attention_is_real():
 
 
 def test_a_sequence_encodes_each_frame_once_with_the_same_scores():
-    """score_frame keeps each frame's encoder output for the next pair (one encoder pass per frame): the shipped
-    model on EuRoC-sized frames gives the pairwise scores bit for bit."""
+    """score_frame keeps each frame's encoder output for the next pair (one encoder pass per frame). The shipped model
+    on EuRoC-sized frames: the pairwise scores bit for bit, and the network's batched forward pass on the same pairs
+    (both images through the encoder as one batch) to float rounding."""
+    from ldyno.model.inference import resize_frame
     scorer, pair = AttentionScorer.from_checkpoint(SHIPPED, threads=1), AttentionScorer.from_checkpoint(SHIPPED)
     rng = np.random.default_rng(8)
     base = cv2.GaussianBlur(rng.integers(0, 256, (480, 800), dtype=np.uint8), (0, 0), 2.0)
@@ -312,11 +314,18 @@ def test_a_sequence_encodes_each_frame_once_with_the_same_scores():
     calls = []
     hook = scorer.model.features.encoder.register_forward_hook(lambda m, i, o: calls.append(o.shape[0]))
     try:
-        for k in range(4):
-            np.testing.assert_array_equal(scorer.score_frame(f[k]), pair.scores(f[max(k - 1, 0)], f[k]))
+        got = [scorer.score_frame(x) for x in f]
     finally:
         hook.remove()
     assert calls == [1, 1, 1, 1]
+    c = scorer.config
+    for k in range(4):
+        prev = f[max(k - 1, 0)]
+        np.testing.assert_array_equal(got[k], pair.scores(prev, f[k]))
+        x = torch.from_numpy(np.stack([resize_frame(i, c.input_width, c.input_height) for i in (prev, f[k])]))
+        with torch.inference_mode():
+            s, _, _ = scorer.model.attend(*(x.float().div(255.0)[:, None]).split(1))
+        np.testing.assert_allclose(got[k], s[0].double().numpy(), rtol=1e-5, atol=1e-9)
 
 
 def test_pose_only_parameters_are_the_ones_logits_do_not_reach():
