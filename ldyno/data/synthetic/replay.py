@@ -76,7 +76,10 @@ class ReplayConfig:
         if self.image_noise_std < 0 or self.clearance_m < 0:
             raise InputError("image_noise_std and clearance_m must be >= 0", src)
         if self.room_m is not None:
-            room = tuple(float(v) for v in self.room_m)
+            try:
+                room = tuple(float(v) for v in self.room_m)
+            except (TypeError, ValueError):
+                room = ()
             if len(room) != 3 or not all(np.isfinite(room)) or any(r < d for r, d in zip(room, DEFAULT_ROOM_M)):
                 raise InputError(f"room_m must be three finite lengths of at least {DEFAULT_ROOM_M} m "
                                  f"(length, width, height), got {list(self.room_m)}", src)
@@ -101,11 +104,16 @@ class FlightFit:
 
     @property
     def T_room_src(self) -> np.ndarray:
-        a = np.radians(self.yaw_deg)
         T = np.eye(4)
-        T[:3, :3] = [[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]]
+        T[:3, :3] = _rot_z(self.yaw_deg)
         T[:3, 3] = self.shift_m
         return T
+
+
+def _rot_z(yaw_deg: float) -> np.ndarray:
+    """3×3 rotation by ``yaw_deg`` about z."""
+    a = np.radians(yaw_deg)
+    return np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
 
 
 class ReplayMotion:
@@ -183,9 +191,7 @@ def place_flight(cam_positions_src: np.ndarray, room_m: tuple[float, float, floa
     """(yaw deg, shift (3,), wall clearance m, room (length, width, height) m) for the camera path (N,3, source
     world): the room ``room_m`` when the path fits in it, else a grown one (see the module doc)."""
     def placed(yaw_deg: int, room_m) -> tuple[float, np.ndarray, np.ndarray]:
-        a = np.radians(yaw_deg)
-        R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
-        p = cam_positions_src @ R.T
+        p = cam_positions_src @ _rot_z(yaw_deg).T
         lo, hi = p.min(0), p.max(0)
         room_lo, room_hi = room_bounds(room_m)
         shift = 0.5 * (room_lo + room_hi) - 0.5 * (lo + hi)
@@ -223,9 +229,7 @@ def fit_flight(cam_positions_src: np.ndarray, scene_for_room, clearance_m: float
     """Place the camera path (N,3, source world) in a room of at least ``room_m`` (:func:`place_flight`), build the
     scene of that room (``scene_for_room(room_m)``) and clear it around the path (see the module doc)."""
     yaw_deg, shift, margin, room_m = place_flight(cam_positions_src, room_m)
-    a = np.radians(yaw_deg)
-    R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
-    path = cam_positions_src @ R.T + shift
+    path = cam_positions_src @ _rot_z(yaw_deg).T + shift
     scene = scene_for_room(room_m)
     room_lo, room_hi = room_bounds(room_m)
     kept: list[SceneObject] = []
@@ -276,9 +280,8 @@ def _moved(o: SceneObject, d: np.ndarray, turn_deg: float, lane: float, duration
     the vertical through that centre, then shifted by ``d``; bounds swept over ``[0, duration_s]`` (0.05 s steps)."""
     lo, hi = o.bounds
     c = 0.5 * (lo + hi)
-    a = np.radians(turn_deg)
     R = np.eye(4)
-    R[:3, :3] = [[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]]
+    R[:3, :3] = _rot_z(turn_deg)
     pose = o.pose
 
     def new_pose(t: float, pose=pose, c=c, R=R, d=np.asarray(d, float), lane=float(lane)) -> np.ndarray:

@@ -206,7 +206,8 @@ def _wall_band(rng: np.random.Generator, width_m: float, texel_m: float, *, bric
     return tx.lit(img, rng, rng.uniform(0.85, 1.1))
 
 
-def _floor_texture(rng: np.random.Generator, texel_m: float, size_m: tuple[float, float] = (8.0, 6.0)) -> np.ndarray:
+def _floor_texture(rng: np.random.Generator, texel_m: float, size_m: tuple[float, float] = DEFAULT_ROOM_M[:2]
+                   ) -> np.ndarray:
     h, w = _tex_size(size_m[0], size_m[1], texel_m)
     px = 1.0 / texel_m
     img = tx.planks(rng, h, w, int(0.15 * px))
@@ -221,11 +222,11 @@ def _floor_texture(rng: np.random.Generator, texel_m: float, size_m: tuple[float
 
 
 def _per_area(n: int, size_m: tuple[float, float]) -> int:
-    """``n`` items of the default 8 × 6 m floor, scaled to a floor of ``size_m`` (n itself on the default)."""
-    return max(1, int(round(n * size_m[0] * size_m[1] / 48.0)))
+    """``n`` items of the default room's floor, scaled to a floor of ``size_m`` (n itself on the default)."""
+    return max(1, int(round(n * size_m[0] * size_m[1] / (DEFAULT_ROOM_M[0] * DEFAULT_ROOM_M[1]))))
 
 
-def _ceiling_texture(rng: np.random.Generator, texel_m: float, size_m: tuple[float, float] = (8.0, 6.0)
+def _ceiling_texture(rng: np.random.Generator, texel_m: float, size_m: tuple[float, float] = DEFAULT_ROOM_M[:2]
                      ) -> np.ndarray:
     h, w = _tex_size(size_m[0], size_m[1], texel_m)
     px = 1.0 / texel_m
