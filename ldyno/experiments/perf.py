@@ -11,7 +11,7 @@ over repeats with sibling ``_min`` / ``_max`` keys:
   frame by frame (alternating which goes first) so that machine noise hits both alike; ``ratio`` is
   the median of the per-frame masked/full ratios; ``detect_*`` the detection part alone;
 * ``attention_ms_1thread`` / ``attention_ms_all_threads`` — :func:`ldyno.model.inference.benchmark`
-  (resize included) with torch's thread count set to 1 / all cores for the measurement;
+  (per frame of a sequence, resize included) with torch's thread count set to 1 / all cores for the measurement;
 * ``e2e_fps_synthetic`` / ``e2e_fps_euroc`` — the whole :func:`run_sequence` (ORB, learned mask, VIO,
   752×480, image decode and every per-frame evaluation figure included): frames / wall seconds, in this
   process (torch already imported; the checkpoint load is inside the timing);

@@ -197,8 +197,9 @@ class AttentionScorer:
 
 def benchmark(threads: int = 1, n: int = 50, checkpoint: str | Path | None = None, warmup: int = 5,
               frame_hw: tuple[int, int] = (480, 752), seed: int = 0) -> dict[str, float]:
-    """Median / min / max ms per :meth:`AttentionScorer.scores` call (resize included) on ``threads`` CPU threads,
-    for random ``frame_hw`` frames; the default model config when ``checkpoint`` is None (same cost as trained)."""
+    """Median / min / max ms per frame of a sequence, :meth:`AttentionScorer.score_frame` (resize included; what
+    ``run`` pays per frame: one encoder pass, then the pair's fusion and attention), on ``threads`` CPU threads, for
+    random ``frame_hw`` frames; the default model config when ``checkpoint`` is None (same cost as trained)."""
     torch.manual_seed(seed)
     scorer = (AttentionScorer.from_checkpoint(checkpoint, threads=threads) if checkpoint is not None
               else AttentionScorer(LdynoNet(ModelConfig()), threads=threads))
@@ -207,7 +208,7 @@ def benchmark(threads: int = 1, n: int = 50, checkpoint: str | Path | None = Non
     times = []
     for i in range(warmup + n):
         t0 = time.perf_counter()
-        scorer.scores(frames[i % 2], frames[(i + 1) % 2])
+        scorer.score_frame(frames[i % 2])
         if i >= warmup:
             times.append((time.perf_counter() - t0) * 1e3)
     return {"ms": float(np.median(times)), "ms_min": float(np.min(times)), "ms_max": float(np.max(times)),
