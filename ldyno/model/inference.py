@@ -165,13 +165,9 @@ class AttentionScorer:
         self._check(img, "frame")
         self._check_same_size(prev_img, img)
         size = self._input_size(img)
-        return self._pair_scores(resize_frame(prev_img, *size), resize_frame(img, *size))
-
-    def _pair_scores(self, prev_small: np.ndarray, small: np.ndarray) -> np.ndarray:
-        """:meth:`scores` of a pair already resized to the model input."""
         with self._torch_threads():    # each image encoded on its own, as score_frame does: the same numbers
-            enc = self.model.features.encode
-            s, _, _ = self.model.attend_encoded(enc(self._tensor(prev_small)), enc(self._tensor(small)))
+            enc0, enc1 = (self.model.features.encode(self._tensor(resize_frame(i, *size))) for i in (prev_img, img))
+            s, _, _ = self.model.attend_encoded(enc0, enc1)
         return self.filter(s[0].double().cpu().numpy())
 
     def _tensor(self, small: np.ndarray) -> torch.Tensor:
