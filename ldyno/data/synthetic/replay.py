@@ -200,16 +200,15 @@ def place_flight(cam_positions_src: np.ndarray, room_m: tuple[float, float, floa
         q = p + shift
         return float(min((q - room_lo).min(), (room_hi - q).min())), shift, hi - lo
 
+    trials = [(yaw_deg, *placed(yaw_deg, room_m)) for yaw_deg in range(0, 360, 5)]   # (yaw, margin, shift, extent)
     best = None
-    for yaw_deg in range(0, 360, 5):
-        margin, shift, _ = placed(yaw_deg, room_m)
+    for yaw_deg, margin, shift, _ in trials:
         if best is None or margin > best[0] + 1e-9:
             best = (margin, yaw_deg, shift)
     if best[0] >= WALL_MARGIN_M:
         return float(best[1]), best[2], best[0], tuple(room_m)
     grown = None
-    for yaw_deg in range(0, 360, 5):
-        ext = placed(yaw_deg, room_m)[2]
+    for yaw_deg, _, _, ext in trials:
         height = (room_m[2] if ext[2] <= room_m[2] - 2 * WALL_MARGIN_M
                   else float(np.ceil(ext[2] + 2 * GROWN_ROOM_PAD_M)))
         room = (*(float(max(d, np.ceil(e + 2 * GROWN_ROOM_PAD_M))) for d, e in zip(room_m[:2], ext[:2])), height)
