@@ -304,7 +304,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     check_out_dir(args.out, args.force)
     paths = args.path or []
     args.path = None
-    base = run_config_from_args(args)
+    # the bench's tables are the per-pair figures: every pair unless the config or --pair-figures-every says otherwise
+    base = run_config_from_args(args, defaults=pipeline.RunConfig(pair_figures_every=1))
     if args.seeds is None and (args.seq_duration_s is not None or args.cache is not None):
         raise InputError("--seq-duration-s and --cache apply only with --seeds")
     if args.seeds is not None:

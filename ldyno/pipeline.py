@@ -86,7 +86,7 @@ class RunConfig:
     zupt_parallax_px: float = 0.3          # vio: a frame is stationary when its parallax to a keyframe at least
     zupt_min_frames: int = 5               #   zupt_min_frames old stays below zupt_parallax_px (then a zero-velocity
                                            #   update, if the estimate is slow too; as OpenVINS's disparity test)
-    pair_figures: bool = True              # the paper's frontend figures of every consecutive pair (descriptor
+    pair_figures: bool = True              # the paper's frontend figures of consecutive pairs (descriptor
                                            #   matches, two-view inliers / outliers / rotation error, true outlier
                                            #   ratio from depth, homography reprojection error, keypoints on moving
                                            #   objects). false (vio with KLT tracks only): the estimator's own work
@@ -94,6 +94,13 @@ class RunConfig:
                                            #   seeds the tracks (KltConfig.seeds_at_keypoints), and those
                                            #   metrics are null (800 frames of the V1_01 replay: 29 s of CPU
                                            #   instead of 62)
+    pair_figures_every: int = 4            # ... measured on every N-th pair: pairs k−1 → k for k a multiple of N
+                                           #   counted from the first frame used (and the keypoints on moving
+                                           #   objects on those frames k); the detector runs on frames k−1 and k
+                                           #   only where it does not seed the tracks. 1 = every pair (`bench`'s
+                                           #   default). The vo backend and vio_tracks matches estimate from every
+                                           #   pair's matches, so they measure every pair. The trajectory does not
+                                           #   depend on it, and a measured pair's figures are those it has with 1
     first_frame: int = 0                   # index of the first cam0 frame used
     max_frames: Optional[int] = None       # use at most this many frames (None = all)
     seed: int = 0                          # seeds the random mask (and nothing else is random)
@@ -139,6 +146,8 @@ class RunConfig:
         if not self.pair_figures and (self.backend != "vio" or self.vio_tracks != "klt"):
             raise InputError("pair_figures false needs backend vio with vio_tracks klt (the vo backend and track ids "
                              "from the matches estimate from the pairs' matches)")
+        if self.pair_figures_every < 1:
+            raise InputError(f"pair_figures_every must be >= 1, got {self.pair_figures_every}")
         if self.max_frames is not None and self.max_frames < 2:
             raise InputError(f"max_frames must be at least 2, got {self.max_frames}")
         return self
@@ -167,7 +176,8 @@ class FrameRecord:
 
     index: int                      # cam0 frame index in the sequence
     t_ns: int                       # its timestamp
-    keypoints_px: np.ndarray        # (K,2) float32 keypoints the run kept (detected inside the mask)
+    keypoints_px: Optional[np.ndarray]  # (K,2) float32 keypoints the run kept (detected inside the mask); None
+                                    #   where the detector did not run (pair_figures_every, no pair figures)
     inliers: Optional[int]          # two-view inliers of the pair previous frame → this one (None: none)
     parallax_px: Optional[float]    # vio: parallax to the keyframe (None: first frame, vo, or unknown)
     visual_factor: Optional[bool]   # vio: the smoother took a visual factor for this frame (None: first frame, vo)
@@ -294,9 +304,9 @@ class _MaskMaker:
     def ahead(self, frames, idx: np.ndarray, detect, track=None):
         """(mask, scores, cells, attention ms, features, detect ms) of frames ``idx`` in order, each computed
         in one background thread while the caller still works on the previous frame: attention and
-        ``detect(img, mask)`` overlap matching, geometry and the smoother on the other core (same inputs in
-        the same order, so the same results). ``track(img, features, mask)``, if given, runs there too, after
-        the detection, frame by frame in order; its result is appended. ``frames``: a FramePrefetcher; a frame it
+        ``detect(k, img, mask)`` of frame ``k`` overlap matching, geometry and the smoother on the other core
+        (same inputs in the same order, so the same results). ``track(img, features, mask)``, if given, runs
+        there too, after the detection, frame by frame in order; its result is appended. ``frames``: a FramePrefetcher; a frame it
         could not decode (skip mode) yields None, and the learned mask pairs the next frames with decoded ones only."""
         from concurrent.futures import ThreadPoolExecutor
         n = self.cfg.threads if self.scorer is not None else None
@@ -305,7 +315,7 @@ class _MaskMaker:
         def job(k: int, img, dyn):
             mask, scores, cells, a_ms = self(k, img, dyn)
             t0 = time.perf_counter()
-            feat = detect(img, mask)
+            feat = detect(k, img, mask)
             det_ms = (time.perf_counter() - t0) * 1e3
             return mask, scores, cells, a_ms, feat, det_ms, (None if track is None else
                                                              track(img, feat, self.track_mask(mask, scores)))
@@ -481,14 +491,32 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
     # decode the next frames (and the depth / dynamic masks the figures below read) in a background thread; the
     # depth serves the true-outlier figure only, which needs the ground-truth motion too
     figures = cfg.pair_figures
-    frames = images.prefetch(idx, depth=images.has_depth and figures and has_gt,
-                             dynamic_mask=images.has_dynamic_mask and (figures or cfg.mask == "oracle"),
-                             skip_undecodable=not cfg.strict)
-    skipped: list[int] = []        # loop positions of frames that did not decode (skipped; the IMU bridges them)
-    prev_k = None
+    # the figures of the pairs j−1 → j with j a multiple of `every` (loop positions); the vo backend and the
+    # match-based tracks estimate from every pair's matches, so they measure every pair
+    every = cfg.pair_figures_every if cfg.backend == "vio" and cfg.vio_tracks == "klt" else 1
+
+    def measured(j: int) -> bool:
+        return figures and j % every == 0
+
     # without the figures the detector's keypoints matter only where they seed the KLT tracks
-    detect = (detector.detect if figures or cfg.klt.seeds_at_keypoints(cfg.mask != "none") else
-              (lambda img, mask: detectors.empty_features(detector.dim, detector.binary)))
+    seeds_at_keypoints = cfg.klt.seeds_at_keypoints(cfg.mask != "none")
+
+    def detected(j: int) -> bool:
+        return seeds_at_keypoints or measured(j) or measured(j + 1)
+
+    frames = images.prefetch(
+        idx, depth=(images.has_depth and figures and has_gt) and {int(idx[j]) for j in range(len(idx) - 1)
+                                                                  if measured(j + 1)},
+        dynamic_mask=images.has_dynamic_mask and (cfg.mask == "oracle" or
+                                                  (figures and {int(k) for j, k in enumerate(idx) if measured(j)})),
+        skip_undecodable=not cfg.strict)
+    skipped: list[int] = []        # loop positions of frames that did not decode (skipped; the IMU bridges them)
+    prev_k = prev_j = None
+
+    def detect(k: int, img, mask):
+        if detected(int(k) - cfg.first_frame):
+            return detector.detect(img, mask)
+        return detectors.empty_features(detector.dim, detector.binary)
     mask_stream = masks.ahead(frames, idx, detect,            # mask + detection (+ KLT tracks) one frame ahead
                               track=klt_step if vio is not None and klt_tracker is not None else None)
     try:
@@ -512,9 +540,9 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
             t0 = time.perf_counter() - det_ms / 1e3      # frontend time = detection (done ahead) + what follows
             tv = None
             pair: dict[str, Any] = {}
-            if prev_feat is not None and figures:
+            if prev_feat is not None and measured(j) and detected(prev_j):
                 m, dist, kp0, kp1, tv = pair_geometry(prev_feat, feat)
-                front_ms.append((time.perf_counter() - t0) * 1e3)
+                f_ms = (time.perf_counter() - t0) * 1e3
                 pair = {"t0_ns": prev_t, "t1_ns": t, "matches": int(len(m))}
                 T_gt = (np.linalg.inv(gt_T_cam[prev_t]) @ gt_T_cam[t]
                         if prev_t in gt_T_cam and t in gt_T_cam else None)   # ground-truth T_cam0_cam1
@@ -535,9 +563,9 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                     pair["reproj_error_px"] = rep
                 per_pair.append(pair)
             else:
-                front_ms.append((time.perf_counter() - t0) * 1e3)
+                f_ms = (time.perf_counter() - t0) * 1e3
                 kp0 = kp1 = None
-            if images.has_dynamic_mask and len(feat) and figures:
+            if images.has_dynamic_mask and len(feat) and measured(j):
                 dyn_ratios.append(labels.dynamic_keypoint_ratio(feat.keypoints_px, frames.load_dynamic_mask(int(k))))
 
             t0 = time.perf_counter()
@@ -567,7 +595,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                     c, kf_parallax, reason = keyframe_constraint(feat, t, (kp0, kp1, tv), j, klt_obs)
                     obs = klt_obs if tracker is None else tracker.update(feat, m if tv is not None else None,
                                                                          tv.inlier_mask if tv is not None else None)
-                    front_ms[-1] += (time.perf_counter() - tf) * 1e3   # keyframe matching is frontend work
+                    f_ms += (time.perf_counter() - tf) * 1e3   # keyframe matching is frontend work
                     t0 += time.perf_counter() - tf
                     stationary = j - kf[2] >= cfg.zupt_min_frames and kf_parallax < cfg.zupt_parallax_px
                     vio.add_frame(t, c, stationary=stationary, tracks=obs, no_view_reason=reason)
@@ -576,14 +604,17 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
             elif prev_feat is not None:
                 vo_results.append(tv)
             back_ms.append((time.perf_counter() - t0) * 1e3)
+            if measured(j) or not figures:  # the frontend's time on the frames it measures (all without figures)
+                front_ms.append(f_ms)
             if frames_log is not None:     # the smoother counts every frame added without a visual factor
                 fails = None if vio is None else int(vio.tracking_failures)
                 frames_log.append(FrameRecord(
-                    index=int(k), t_ns=t, keypoints_px=feat.keypoints_px, inliers=pair.get("inliers"),
+                    index=int(k), t_ns=t, keypoints_px=feat.keypoints_px if detected(j) else None,
+                    inliers=pair.get("inliers"),
                     parallax_px=float(kf_parallax) if kf_parallax is not None and np.isfinite(kf_parallax) else None,
                     visual_factor=None if fails is None or j == 0 else fails == fails_before, backend_ms=back_ms[-1]))
                 fails_before = fails
-            prev_feat, prev_t, prev_k = feat, t, int(k)
+            prev_feat, prev_t, prev_k, prev_j = feat, t, int(k), j
             bar.update(1)
     finally:                       # also when a frame raises: no bar left open, no decode thread left running
         bar.close()
@@ -647,6 +678,8 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
         "total_s": time.perf_counter() - t_start,
         "tracking_failures": failures,
         "two_view_results": int(len(inl)),
+        "pairs_measured": int(len(per_pair)),          # consecutive pairs the frontend figures above come from
+        "pair_figures_every": every if figures else None,
         "init": init_used,
         **estimator,
         "frames_skipped": len(skipped),

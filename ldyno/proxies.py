@@ -188,11 +188,12 @@ def sequence_proxies(seq: Sequence, *, window_s: float | None = None, init: str 
 
 
 def vio_estimate_config():
-    """The :class:`~ldyno.pipeline.RunConfig` of :func:`vio_estimate`: full image, ORB, VIO, init auto, the rest
-    ``run``'s defaults (so a changed default changes the estimate, and with it the proxies, the labels and the
-    weights the documented training command gives; caches key on this config)."""
+    """The :class:`~ldyno.pipeline.RunConfig` of :func:`vio_estimate`: full image, ORB, VIO, init auto, no per-pair
+    frontend figures (the states are all it needs; the same trajectory in about half the CPU), the rest ``run``'s
+    defaults (so a changed default changes the estimate, and with it the proxies, the labels and the weights the
+    documented training command gives; caches key on this config)."""
     from ldyno.pipeline import RunConfig
-    return RunConfig(mask="none", backend="vio", init="auto")
+    return RunConfig(mask="none", backend="vio", init="auto", pair_figures=False)
 
 
 def vio_estimate(seq: Sequence, progress: bool = False) -> NavStateArrays:

@@ -51,20 +51,23 @@ def add_run_arguments(p: argparse.ArgumentParser, *, single: bool = True) -> Non
     p.add_argument("--no-pair-figures", dest="pair_figures", action="store_false", default=None,
                    help="vio: skip the paper's per-pair frontend figures (matches, two-view, true outliers; null in "
                         "metrics.json): the estimator's own work only, the same trajectory")
+    p.add_argument("--pair-figures-every", type=int, default=None, metavar="N",
+                   help="measure those figures on every N-th consecutive pair (run's default 4, bench's 1: every "
+                        "pair); the trajectory does not depend on it")
     p.add_argument("--strict", action="store_true", default=None,
                    help="a cam0 image that fails to decode is an error (default: skip that frame with a warning; "
                         "metrics.json counts it in frames_skipped)")
 
 
-def run_config_from_args(args: argparse.Namespace) -> RunConfig:
-    """Defaults ← YAML ← flags (only those given)."""
-    cfg = RunConfig()
+def run_config_from_args(args: argparse.Namespace, defaults: RunConfig = RunConfig()) -> RunConfig:
+    """``defaults`` ← YAML ← flags (only those given)."""
+    cfg = defaults
     if args.config:
         cfg = merge(cfg, load_yaml(args.config), source=args.config)
     flags: dict[str, Any] = {}
     for key in ("dataset", "path", "sequence", "detector", "mask", "backend", "keep_ratio", "scale", "init",
                 "cam_imu_offset_ns", "checkpoint", "first_frame", "max_frames", "threads", "seed", "strict",
-                "pair_figures"):
+                "pair_figures", "pair_figures_every"):
         v = getattr(args, key, None)
         if v is not None:
             flags[key] = v

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 import threading
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
@@ -170,9 +171,10 @@ class ImageStream:
     def has_dynamic_mask(self) -> bool:
         return self.dynamic_mask_paths is not None and all(p is not None for p in self.dynamic_mask_paths)
 
-    def prefetch(self, indices, *, depth: bool = False, dynamic_mask: bool = False, ahead: int = 2,
-                 skip_undecodable: bool = False) -> "FramePrefetcher":
-        """A :class:`FramePrefetcher` that decodes ``indices`` (in that order) ``ahead`` frames early."""
+    def prefetch(self, indices, *, depth: bool | Collection[int] = False, dynamic_mask: bool | Collection[int] = False,
+                 ahead: int = 2, skip_undecodable: bool = False) -> "FramePrefetcher":
+        """A :class:`FramePrefetcher` that decodes ``indices`` (in that order) ``ahead`` frames early (``depth``,
+        ``dynamic_mask``: with every frame, or with the frames in that collection)."""
         return FramePrefetcher(self, indices, depth=depth, dynamic_mask=dynamic_mask, ahead=ahead,
                                skip_undecodable=skip_undecodable)
 
@@ -180,7 +182,8 @@ class ImageStream:
 class FramePrefetcher:
     """Decodes the frames a loop will ask for (image, and depth / dynamic mask if asked) in one background
     thread, ``ahead`` frames before they are needed: PNG decoding (3–6 ms per file) then overlaps the
-    caller's work on the other core (OpenCV releases the GIL while it decodes). The load methods return
+    caller's work on the other core (OpenCV releases the GIL while it decodes). ``depth`` / ``dynamic_mask``: True
+    (with every frame) or the frame indices whose depth / dynamic mask to decode with them. The load methods return
     exactly what :class:`ImageStream`'s do, raise the same errors, and decode on the spot any frame that was
     not planned; the last three frames asked for stay available. Use as a context manager or call
     :meth:`close`. Memory: at most ``ahead`` + 3 decoded frames.
@@ -191,19 +194,28 @@ class FramePrefetcher:
 
     KEEP = 3
 
-    def __init__(self, images: ImageStream, indices, *, depth: bool = False, dynamic_mask: bool = False,
-                 ahead: int = 2, skip_undecodable: bool = False):
+    def __init__(self, images: ImageStream, indices, *, depth: bool | Collection[int] = False,
+                 dynamic_mask: bool | Collection[int] = False, ahead: int = 2, skip_undecodable: bool = False):
         from concurrent.futures import ThreadPoolExecutor
         self.images = images
         self.skip_undecodable = skip_undecodable
         self.skipped: dict[int, ImageDecodeError] = {}   # frame index → why it did not decode (skip mode)
         self.order = [int(i) for i in indices]
         self.pos = {i: n for n, i in enumerate(self.order)}
-        self.depth, self.dynamic_mask, self.ahead = depth, dynamic_mask, max(0, int(ahead))
+        self.depth, self.dynamic_mask = self._which(depth), self._which(dynamic_mask)
+        self.ahead = max(0, int(ahead))
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ldyno-decode") if self.ahead else None
         self._futures: dict = {}
         self._done: dict = {}
         self._schedule(0)
+
+    @staticmethod
+    def _which(asked: bool | Collection[int]):
+        """A test ``frame index → decode it too`` from True / False / a collection of frame indices."""
+        if isinstance(asked, bool):
+            return lambda i: asked
+        chosen = frozenset(int(i) for i in asked)
+        return chosen.__contains__
 
     def _bundle(self, i: int):
         im = self.images
@@ -213,8 +225,8 @@ class FramePrefetcher:
             if not self.skip_undecodable:
                 raise
             return None, None, None, exc
-        return (img, im.load_depth_m(i) if self.depth else None,
-                im.load_dynamic_mask(i) if self.dynamic_mask else None, None)
+        return (img, im.load_depth_m(i) if self.depth(i) else None,
+                im.load_dynamic_mask(i) if self.dynamic_mask(i) else None, None)
 
     def _schedule(self, start: int) -> None:
         if self._pool is None:
@@ -243,10 +255,11 @@ class FramePrefetcher:
         return self._get(i)[0]
 
     def load_depth_m(self, i: int) -> np.ndarray | None:
-        return self._get(i)[1] if self.depth or int(i) in self.skipped else self.images.load_depth_m(i)
+        return self._get(i)[1] if self.depth(int(i)) or int(i) in self.skipped else self.images.load_depth_m(i)
 
     def load_dynamic_mask(self, i: int) -> np.ndarray | None:
-        return self._get(i)[2] if self.dynamic_mask or int(i) in self.skipped else self.images.load_dynamic_mask(i)
+        return (self._get(i)[2] if self.dynamic_mask(int(i)) or int(i) in self.skipped else
+                self.images.load_dynamic_mask(i))
 
     def close(self) -> None:
         if self._pool is not None:

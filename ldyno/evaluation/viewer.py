@@ -130,7 +130,8 @@ class FrameView:
 
 class FrameViews:
     """:class:`FrameView` of frame ``j`` of a run: the mask rebuilt as the run built it (kept cells, or the
-    oracle's dilated dynamic mask), the dropped keypoints from one full-image detection."""
+    oracle's dilated dynamic mask), the dropped keypoints from one full-image detection, the kept ones the run's
+    (detected here, inside the mask, on a frame where the run's detector did not run)."""
 
     def __init__(self, seq: "Sequence", cfg: "RunConfig", result: "RunResult"):
         from frontend import detectors
@@ -163,7 +164,10 @@ class FrameViews:
             full = self.detector.detect(img, None).keypoints_px
             dropped = full[~in_mask(full, keep)]
         scores = self.result.scores[j] if self.result.scores is not None else None
-        return FrameView(img, keep, scores, np.asarray(fr.keypoints_px, np.float32), dropped)
+        kept = fr.keypoints_px
+        if kept is None:      # the run's detector skipped this frame (it measures every N-th pair): the same call
+            kept = self.detector.detect(img, keep).keypoints_px if self.detector is not None else np.zeros((0, 2))
+        return FrameView(img, keep, scores, np.asarray(kept, np.float32), dropped)
 
 
 def attention_classes(view: FrameView) -> Optional[np.ndarray]:

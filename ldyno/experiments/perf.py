@@ -18,9 +18,12 @@ over repeats with sibling ``_min`` / ``_max`` keys:
 * ``e2e_fps_replay`` — the same, once, over a whole replay of a real flight (``--replay DIR``, or ``--replay-from
   SEQ`` to render ``synth --replay SEQ`` into the cache first: 2 895 frames for the shared V1_01), all defaults;
   with ``backend_ms_p99_replay``, ``backend_ms_max_replay``, ``ate_rmse_m_replay`` and the backend median / p99 over the first and the last
-  500 frames (``backend_ms_first500`` …: the cost must not grow with the sequence); then
+  500 frames (``backend_ms_first500`` …: the cost must not grow with the sequence); the default run measures the
+  per-pair frontend figures on every ``pair_figures_every``-th pair (``pair_figures_every_replay``); then
   ``e2e_fps_replay_no_figures``: the same run with ``pair_figures: false`` (the estimator's own work, without the
-  per-pair frontend figures), and ``no_figures_same_trajectory`` (its trajectory equals the default run's, bit for bit);
+  per-pair frontend figures) and ``e2e_fps_replay_every_pair`` (the figures of every pair, ``pair_figures_every:
+  1``), and ``no_figures_same_trajectory`` / ``every_pair_same_trajectory`` (their trajectories equal the default
+  run's, bit for bit);
 * ``backend_ms`` — the VIO's per-frame time (``backend_ms_per_frame`` of those runs, default smoother),
   and ``backend_ms_fixed_lag`` from a run with the fixed-lag smoother at ``lag_s`` = 2 s;
 * ``train_samples_per_s`` — training windows/s through ``ldyno.training``'s own batch loop
@@ -340,10 +343,13 @@ def bench_e2e_replay(cfg: PerfConfig, path: Path, checkpoint: Path) -> dict:
     for name, part in (("first500", ms[:500]), ("last500", ms[-500:])):
         out[f"backend_ms_{name}"] = float(np.median(part))
         out[f"backend_ms_p99_{name}"] = float(np.percentile(part, 99))
-    fps_nf, res_nf = _run_once(seq, dataclasses.replace(run_cfg, pair_figures=False))
-    out["e2e_fps_replay_no_figures"] = fps_nf
-    out["no_figures_same_trajectory"] = bool(np.array_equal(res_nf.t_ns, res.t_ns)
-                                             and np.array_equal(res_nf.T_world_body, res.T_world_body))
+    out["pair_figures_every_replay"] = run_cfg.pair_figures_every
+    for name, other in (("no_figures", dataclasses.replace(run_cfg, pair_figures=False)),
+                        ("every_pair", dataclasses.replace(run_cfg, pair_figures_every=1))):
+        fps_o, res_o = _run_once(seq, other)
+        out[f"e2e_fps_replay_{name}"] = fps_o
+        out[f"{name}_same_trajectory"] = bool(np.array_equal(res_o.t_ns, res.t_ns)
+                                              and np.array_equal(res_o.T_world_body, res.T_world_body))
     return out
 
 
@@ -471,7 +477,7 @@ def measure(cfg: PerfConfig) -> dict[str, Any]:
             result.update(_timed("e2e_replay", lambda: bench_e2e_replay(cfg, replay, ckpt), sections))
         else:
             result.update(e2e_fps_replay=None, backend_ms_p99_replay=None, backend_ms_max_replay=None,
-                          e2e_fps_replay_no_figures=None)
+                          e2e_fps_replay_no_figures=None, e2e_fps_replay_every_pair=None)
             result["notes"].append("no --replay / --replay-from: replay figures are null")
         result["backend_source"] = ("euroc" if euroc is not None else "synthetic") + " e2e runs, default smoother"
         result.update(_timed("train", lambda: bench_train(cfg, syn), sections))
@@ -498,7 +504,7 @@ def table(r: dict[str, Any]) -> str:
              f"e2e fps synthetic     {f(r['e2e_fps_synthetic'])}   euroc {f(r['e2e_fps_euroc'])}",
              f"e2e fps replay        {f(r.get('e2e_fps_replay'))}   backend p99 ms {f(r.get('backend_ms_p99_replay'))}"
              f"   max {f(r.get('backend_ms_max_replay'))}   without the pair figures "
-             f"{f(r.get('e2e_fps_replay_no_figures'))}",
+             f"{f(r.get('e2e_fps_replay_no_figures'))}   with every pair's {f(r.get('e2e_fps_replay_every_pair'))}",
              f"backend ms/frame      {f(r['backend_ms'], '{:.2f}')}",
              f"train samples/s       {f(r['train_samples_per_s'])}",
              f"peak RSS MB run       {f(r['peak_rss_mb_run'], '{:.0f}')}   train {f(r['peak_rss_mb_train'], '{:.0f}')}",

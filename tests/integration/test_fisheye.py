@@ -49,7 +49,9 @@ def test_fisheye_sequence_runs_end_to_end(fisheye_runs):
         assert len(read_tum(run["dir"] / "trajectory.tum").t_ns) == 61, name
         # visual factors enter the VIO graph (measured: 32 of 60 frame pairs; the rest is the still start,
         # the slow ramp-in below the parallax floor and non-keyframes)
-        assert rec["two_view_results"] == 60 and 60 - rec["tracking_failures"] >= 20, (name, rec["tracking_failures"])
+        assert 60 - rec["tracking_failures"] >= 20, (name, rec["tracking_failures"])
+        # the frontend figures come from every 4th pair (run's default): 3 → 4, 7 → 8, …, 59 → 60: 15 pairs
+        assert rec["pairs_measured"] == rec["two_view_results"] == 15, name
         # the same bounds as the radtan pipeline test (tests/integration/test_run_pipeline.py)
         assert rec["rot_err_median_deg"] < 0.5, (name, rec["rot_err_median_deg"])
         assert rec["ate_rmse_m"] < 0.15, (name, rec["ate_rmse_m"])

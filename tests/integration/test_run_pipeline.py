@@ -176,6 +176,36 @@ def test_bench_writes_three_consistent_files(synth_short, tmp_path, capsys):
         assert f"{r['inliers_mean']:.1f}" in row or f"{r['inliers_mean']:.2f}" in row
 
 
+def test_figures_on_every_nth_pair_are_those_pairs_figures(synth_short):
+    """pair_figures_every N (run's default 4) measures the pairs k−1 → k with k a multiple of N: exactly the
+    figures those pairs get when every pair is measured, means over them, the same trajectory; the vo backend,
+    which estimates from every pair, measures every pair whatever N says."""
+    import dataclasses
+
+    import numpy as np
+
+    from ldyno.data import open_sequence
+    from ldyno.pipeline import RunConfig, run_sequence
+    seq = open_sequence("synthetic", synth_short)
+    base = RunConfig(dataset="synthetic", path=str(synth_short), mask="random", init="groundtruth")
+    assert base.pair_figures_every == 4
+    every = run_sequence(seq, dataclasses.replace(base, pair_figures_every=1), progress=False)
+    fourth = run_sequence(seq, base, progress=False)
+    assert np.array_equal(every.t_ns, fourth.t_ns) and np.array_equal(every.T_world_body, fourth.T_world_body)
+    n = every.record["frames"]
+    assert len(every.per_pair) == every.record["pairs_measured"] == n - 1 == 80
+    want = [p for j, p in enumerate(every.per_pair, start=1) if j % 4 == 0]       # pairs 3→4, 7→8, …, 79→80
+    assert len(want) == 20 and fourth.per_pair == want and fourth.record["pairs_measured"] == 20
+    assert [p["t1_ns"] for p in want] == [int(t) for t in every.t_ns[4::4]]
+    inl = [p["inliers"] for p in want]
+    assert fourth.record["inliers_mean"] == pytest.approx(float(np.mean(inl)), rel=1e-12)
+    assert fourth.record["true_outlier_ratio"] == pytest.approx(
+        float(np.mean([p["true_outlier_ratio"] for p in want])), rel=1e-12)
+    assert fourth.record["pair_figures_every"] == 4 and every.record["pair_figures_every"] == 1
+    vo = run_sequence(seq, dataclasses.replace(base, backend="vo", max_frames=21), progress=False)
+    assert vo.record["pairs_measured"] == 20 and vo.record["pair_figures_every"] == 1
+
+
 def test_without_pair_figures_the_trajectory_is_the_same(runs, synth_short, tmp_path, capsys):
     """--no-pair-figures skips the per-pair frontend figures (and the detector where it seeds no KLT track): the
     VIO's trajectory is the same bytes, the figures are null; the vo backend, which estimates from them, refuses."""

@@ -76,13 +76,15 @@ def test_trajectories_are_the_scored_ones(viz_run):
 def test_series_have_one_value_per_frame_pair_and_match_the_metrics(viz_run):
     _, rrd, metrics = viz_run
     pairs = list(range(1, FRAMES))
+    measured = [j for j in pairs if j % metrics["pair_figures_every"] == 0]    # run's default: every 4th pair
+    assert metrics["pair_figures_every"] == 4 and measured == [4, 8]
     values = {}
     for name in viewer.SERIES:
         col = rrd[(f"/series/{name}", False)]
         values[name] = np.asarray([v[0] for v in col["Scalars:scalars"]])
         if name != "parallax_px":
-            assert col["frame"] == pairs, name
-    assert metrics["two_view_results"] == FRAMES - 1
+            assert col["frame"] == (measured if name == "inliers" else pairs), name
+    assert metrics["two_view_results"] == len(measured)
     assert values["inliers"].mean() == pytest.approx(metrics["inliers_mean"], rel=1e-12)
     assert np.median(values["backend_ms"]) == pytest.approx(metrics["backend_ms_per_frame"], rel=1e-12)
     assert set(values["visual_factor"]) <= {0.0, 1.0}
