@@ -52,8 +52,8 @@ def add_run_arguments(p: argparse.ArgumentParser, *, single: bool = True) -> Non
                    help="vio: skip the paper's per-pair frontend figures (matches, two-view, true outliers; null in "
                         "metrics.json): the estimator's own work only, the same trajectory")
     p.add_argument("--pair-figures-every", type=int, default=None, metavar="N",
-                   help="measure those figures on every N-th consecutive pair (run's default 4, bench's 1: every "
-                        "pair); the trajectory does not depend on it")
+                   help="measure the per-pair frontend figures on every N-th consecutive pair (run's default 4, "
+                        "bench's 1: every pair); the trajectory does not depend on it")
     p.add_argument("--strict", action="store_true", default=None,
                    help="a cam0 image that fails to decode is an error (default: skip that frame with a warning; "
                         "metrics.json counts it in frames_skipped)")

@@ -171,8 +171,9 @@ class ImageStream:
     def has_dynamic_mask(self) -> bool:
         return self.dynamic_mask_paths is not None and all(p is not None for p in self.dynamic_mask_paths)
 
-    def prefetch(self, indices, *, depth: bool | Collection[int] = False, dynamic_mask: bool | Collection[int] = False,
-                 ahead: int = 2, skip_undecodable: bool = False) -> "FramePrefetcher":
+    def prefetch(self, indices, *, depth: bool | Collection[int] = False,
+                 dynamic_mask: bool | Collection[int] = False, ahead: int = 2,
+                 skip_undecodable: bool = False) -> "FramePrefetcher":
         """A :class:`FramePrefetcher` that decodes ``indices`` (in that order) ``ahead`` frames early (``depth``,
         ``dynamic_mask``: with every frame, or with the frames in that collection)."""
         return FramePrefetcher(self, indices, depth=depth, dynamic_mask=dynamic_mask, ahead=ahead,

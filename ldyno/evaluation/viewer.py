@@ -140,7 +140,7 @@ class FrameViews:
         self.seq, self.cfg, self.result = seq, cfg, result
         self.images = seq.require_images()
         self.hw = (seq.camera.height, seq.camera.width)
-        self.detector = detectors.create_detector(cfg.detector, cfg.detectors) if cfg.mask != "none" else None
+        self.detector = detectors.create_detector(cfg.detector, cfg.detectors)
 
     def __len__(self) -> int:
         return len(self.result.frames)
@@ -166,7 +166,7 @@ class FrameViews:
         scores = self.result.scores[j] if self.result.scores is not None else None
         kept = fr.keypoints_px
         if kept is None:      # the run's detector skipped this frame (it measures every N-th pair): the same call
-            kept = self.detector.detect(img, keep).keypoints_px if self.detector is not None else np.zeros((0, 2))
+            kept = self.detector.detect(img, keep).keypoints_px
         return FrameView(img, keep, scores, np.asarray(kept, np.float32), dropped)
 
 

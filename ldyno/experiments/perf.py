@@ -13,8 +13,9 @@ over repeats with sibling ``_min`` / ``_max`` keys:
 * ``attention_ms_1thread`` / ``attention_ms_all_threads`` — :func:`ldyno.model.inference.benchmark`
   (per frame of a sequence, resize included) with torch's thread count set to 1 / all cores for the measurement;
 * ``e2e_fps_synthetic`` / ``e2e_fps_euroc`` — the whole :func:`run_sequence` (ORB, learned mask, VIO,
-  752×480, image decode and every per-frame evaluation figure included): frames / wall seconds, in this
-  process (torch already imported; the checkpoint load is inside the timing);
+  752×480, image decode and the per-pair evaluation figures on every ``pair_figures_every``-th pair included, as a
+  default ``run`` measures them): frames / wall seconds, in this process (torch already imported; the checkpoint load
+  is inside the timing);
 * ``e2e_fps_replay`` — the same, once, over a whole replay of a real flight (``--replay DIR``, or ``--replay-from
   SEQ`` to render ``synth --replay SEQ`` into the cache first: 2 895 frames for the shared V1_01), all defaults;
   with ``backend_ms_p99_replay``, ``backend_ms_max_replay``, ``ate_rmse_m_replay`` and the backend median / p99 over the first and the last
