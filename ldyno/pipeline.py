@@ -981,6 +981,7 @@ def run_default(cfg: RunConfig, out: str | Path, force: bool = False, progress: 
 SUMMARY_ROWS = (
     ("ATE RMSE (m)", "ate_rmse_m", "{:.4f}"), ("ATE max (m)", "ate_max_m", "{:.4f}"),
     ("RPE trans (m)", "rpe_trans_m", "{:.4f}"), ("RPE rot (deg)", "rpe_rot_deg", "{:.3f}"),
+    ("pairs measured", "pairs_measured", "{:d}"),
     ("inliers / pair", "inliers_mean", "{:.1f}"), ("outliers / pair", "outliers_mean", "{:.1f}"),
     ("true outlier ratio", "true_outlier_ratio", "{:.3f}"), ("dynamic keypoints", "dynamic_keypoint_ratio", "{:.3f}"),
     ("rot err median (deg)", "rot_err_median_deg", "{:.3f}"), ("reproj error (px)", "reproj_error_px", "{:.2f}"),

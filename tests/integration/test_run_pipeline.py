@@ -185,7 +185,7 @@ def test_figures_on_every_nth_pair_are_those_pairs_figures(synth_short):
     import numpy as np
 
     from ldyno.data import open_sequence
-    from ldyno.pipeline import RunConfig, run_sequence
+    from ldyno.pipeline import RunConfig, run_sequence, summary_table
     seq = open_sequence("synthetic", synth_short)
     base = RunConfig(dataset="synthetic", path=str(synth_short), mask="random", init="groundtruth")
     assert base.pair_figures_every == 4
@@ -202,6 +202,8 @@ def test_figures_on_every_nth_pair_are_those_pairs_figures(synth_short):
     assert fourth.record["true_outlier_ratio"] == pytest.approx(
         float(np.mean([p["true_outlier_ratio"] for p in want])), rel=1e-12)
     assert fourth.record["pair_figures_every"] == 4 and every.record["pair_figures_every"] == 1
+    table = summary_table([every.record, fourth.record], ["every", "fourth"]).splitlines()
+    assert next(line for line in table if line.startswith("pairs measured")).split()[2:] == ["80", "20"]
     vo = run_sequence(seq, dataclasses.replace(base, backend="vo", max_frames=21), progress=False)
     assert vo.record["pairs_measured"] == 20 and vo.record["pair_figures_every"] == 1
 
