@@ -208,6 +208,27 @@ def test_figures_on_every_nth_pair_are_those_pairs_figures(synth_short):
     assert vo.record["pairs_measured"] == 20 and vo.record["pair_figures_every"] == 1
 
 
+def test_the_prefetcher_decodes_depth_only_for_the_frames_asked(synth_short, monkeypatch):
+    """``prefetch(depth={…})`` decodes the depth of those frames with them and no other; a frame outside the set
+    still gets its depth, decoded on the spot, the same array."""
+    import numpy as np
+
+    from ldyno.data import open_sequence
+    from ldyno.data.sequence import ImageStream
+    images = open_sequence("synthetic", synth_short).images
+    decode = ImageStream.load_depth_m
+    calls: list[int] = []
+    monkeypatch.setattr(ImageStream, "load_depth_m", lambda self, i: calls.append(int(i)) or decode(self, i))
+    with images.prefetch(range(8), depth={2, 5}, dynamic_mask=True) as frames:
+        for i in range(8):
+            assert frames.load(i) is not None
+        assert sorted(calls) == [2, 5]
+        np.testing.assert_array_equal(frames.load_depth_m(5), decode(images, 5))
+        assert sorted(calls) == [2, 5]                      # the prefetched one, not decoded again
+        np.testing.assert_array_equal(frames.load_depth_m(3), decode(images, 3))
+        assert calls[-1] == 3 and frames.load_dynamic_mask(6).shape == frames.load(6).shape
+
+
 def test_without_pair_figures_the_trajectory_is_the_same(runs, synth_short, tmp_path, capsys):
     """--no-pair-figures skips the per-pair frontend figures (and the detector where it seeds no KLT track): the
     VIO's trajectory is the same bytes, the figures are null; the vo backend, which estimates from them, refuses."""
