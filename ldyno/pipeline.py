@@ -504,17 +504,18 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
     def detected(j: int) -> bool:
         return seeds_at_keypoints or measured(j) or measured(j + 1)
 
-    frames = images.prefetch(
-        idx, depth=(images.has_depth and figures and has_gt) and {int(idx[j]) for j in range(len(idx) - 1)
-                                                                  if measured(j + 1)},
-        dynamic_mask=images.has_dynamic_mask and (cfg.mask == "oracle" or
-                                                  (figures and {int(k) for j, k in enumerate(idx) if measured(j)})),
-        skip_undecodable=not cfg.strict)
+    # depth: the first frame of each measured pair (its true-outlier labels); dynamic masks: the measured frames
+    # (their moving keypoints), every frame for the oracle mask
+    depth_frames = ({int(idx[j - 1]) for j in range(1, len(idx)) if measured(j)}
+                    if images.has_depth and has_gt else False)
+    dyn_frames = (False if not images.has_dynamic_mask else True if cfg.mask == "oracle" else
+                  {int(k) for j, k in enumerate(idx) if measured(j)})
+    frames = images.prefetch(idx, depth=depth_frames, dynamic_mask=dyn_frames, skip_undecodable=not cfg.strict)
     skipped: list[int] = []        # loop positions of frames that did not decode (skipped; the IMU bridges them)
     prev_k = prev_j = None
 
     def detect(k: int, img, mask):
-        if detected(int(k) - cfg.first_frame):
+        if detected(int(k) - cfg.first_frame):     # idx runs first_frame, first_frame + 1, …: k's loop position
             return detector.detect(img, mask)
         return detectors.empty_features(detector.dim, detector.binary)
     mask_stream = masks.ahead(frames, idx, detect,            # mask + detection (+ KLT tracks) one frame ahead

@@ -30,6 +30,7 @@ A value that a frame does not have (no two-view result, unknown parallax, no mas
 
 from __future__ import annotations
 
+import functools
 import logging
 import uuid
 from dataclasses import dataclass
@@ -134,16 +135,21 @@ class FrameViews:
     (detected here, inside the mask, on a frame where the run's detector did not run)."""
 
     def __init__(self, seq: "Sequence", cfg: "RunConfig", result: "RunResult"):
-        from frontend import detectors
         if not result.frames:
             raise ValueError("the run kept no per-frame records (run_sequence(..., record_frames=True))")
         self.seq, self.cfg, self.result = seq, cfg, result
         self.images = seq.require_images()
         self.hw = (seq.camera.height, seq.camera.width)
-        self.detector = detectors.create_detector(cfg.detector, cfg.detectors)
 
     def __len__(self) -> int:
         return len(self.result.frames)
+
+    @functools.cached_property
+    def detector(self):
+        """The run's detector, built when a frame first needs it (the dropped keypoints, or the kept ones of a
+        frame where the run's detector did not run)."""
+        from frontend import detectors
+        return detectors.create_detector(self.cfg.detector, self.cfg.detectors)
 
     def keep(self, j: int) -> Optional[np.ndarray]:
         from frontend import masking
