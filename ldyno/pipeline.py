@@ -29,7 +29,7 @@ from frontend.geometry import GeometryConfig
 from frontend.tracking import KltConfig
 from ldyno.data import Sequence, open_sequence
 from ldyno.data.rosbag import BagConfig
-from ldyno.model.config import ModelConfig, check_temporal_rule
+from ldyno.model.config import ModelConfig, check_score_rule
 from ldyno.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -71,8 +71,10 @@ class RunConfig:
                                            #   (0 = none; before session 20 the default was 0.9, chosen on seed 7)
     attention_min_frames: int = 5          # ... then each cell's minimum score over the last this many frames
                                            #   (1 = off): a cell that looked inconsistent recently stays out
-                                           #   (ldyno.model.inference.TemporalScoreFilter). Chosen on validation
+                                           #   (ldyno.model.inference.ScoreFilter). Chosen on validation
                                            #   seeds 200-202 (mask informedness 0.378 with EMA 0.9 → 0.431; README)
+    attention_neighbour_min: float = 0.0   # ... then (1 − w)·score + w·(its 3×3 neighbourhood's minimum), w in
+                                           #   [0, 1] (0 = off): a moving object's border cells rank lower
     oracle_dilate_px: int = 8              # oracle mask: dilation of dynamic_mask before it is cut out
     match_ratio: float = 0.8               # Lowe ratio of the mutual-nearest-neighbour matcher
     label_threshold_px: float = 2.0        # ground-truth labels: a match is a true inlier within this reprojection
@@ -141,8 +143,8 @@ class RunConfig:
             raise InputError(f"opencv_threads must be >= 1 or null, got {self.opencv_threads}")
         if self.track_keep_ratio is not None and not 0.0 < self.track_keep_ratio <= 1.0:
             raise InputError(f"track_keep_ratio must be in (0, 1] or null, got {self.track_keep_ratio}")
-        check_temporal_rule(self.attention_smoothing, self.attention_min_frames,
-                            ("attention_smoothing", "attention_min_frames"))
+        check_score_rule(self.attention_smoothing, self.attention_min_frames, self.attention_neighbour_min,
+                         ("attention_smoothing", "attention_min_frames", "attention_neighbour_min"))
         if not self.pair_figures and (self.backend != "vio" or self.vio_tracks != "klt"):
             raise InputError("pair_figures false needs backend vio with vio_tracks klt (the vo backend and track ids "
                              "from the matches estimate from the pairs' matches)")
@@ -250,7 +252,8 @@ class _MaskMaker:
                                  ckpt)
             self.scorer = AttentionScorer.from_checkpoint(ckpt, threads=cfg.threads,
                                                           smoothing=cfg.attention_smoothing,
-                                                          min_frames=cfg.attention_min_frames)
+                                                          min_frames=cfg.attention_min_frames,
+                                                          neighbour_min=cfg.attention_neighbour_min)
             self.grid = self.scorer.grid_for(image_hw)   # the checkpoint's grid, or another on another aspect
         if cfg.mask == "oracle" and not seq.images.has_dynamic_mask:
             raise InputError("mask 'oracle' needs cam0/dynamic_mask/ (written by `ldyno-vio synth`)", seq.path)

@@ -74,15 +74,19 @@ class ModelConfig:
         return self
 
 
-def check_temporal_rule(smoothing: float, min_frames: int, keys: tuple[str, str], source=None) -> None:
-    """The one range check of the attention scores' temporal rule (:class:`ldyno.model.inference.TemporalScoreFilter`),
-    wherever it is configured (``run``'s ``attention_*``, ``train``'s ``val_*``): an EMA weight in [0, 1) and a
-    minimum over an integer ≥ 1 frames. ``keys`` name the two settings in the error."""
+def check_score_rule(smoothing: float, min_frames: int, neighbour_min: float, keys: tuple[str, str, str],
+                     source=None) -> None:
+    """The one range check of the attention scores' filter (:class:`ldyno.model.inference.ScoreFilter`), wherever
+    it is configured (``run``'s ``attention_*``, ``train``'s ``val_*``): an EMA weight in [0, 1), a minimum over an
+    integer ≥ 1 frames and a neighbourhood weight in [0, 1]. ``keys`` name the three settings in the error."""
     from ldyno.errors import InputError
     if isinstance(smoothing, bool) or not isinstance(smoothing, (int, float)) or not 0.0 <= smoothing < 1.0:
         raise InputError(f"{keys[0]} must be in [0, 1), got {smoothing!r}", source)
     if isinstance(min_frames, bool) or not isinstance(min_frames, int) or min_frames < 1:
         raise InputError(f"{keys[1]} must be an integer >= 1, got {min_frames!r}", source)
+    if (isinstance(neighbour_min, bool) or not isinstance(neighbour_min, (int, float))
+            or not 0.0 <= neighbour_min <= 1.0):
+        raise InputError(f"{keys[2]} must be in [0, 1], got {neighbour_min!r}", source)
 
 
 def model_config_from_dict(d: Mapping[str, Any], source: str = "checkpoint") -> ModelConfig:

@@ -22,7 +22,7 @@ import torch
 
 from ldyno.errors import InputError
 from ldyno.model.checkpoint import load_checkpoint, model_from_checkpoint
-from ldyno.model.config import ModelConfig, check_temporal_rule
+from ldyno.model.config import ModelConfig, check_score_rule
 from ldyno.model.net import LdynoNet
 
 log = logging.getLogger(__name__)
@@ -37,20 +37,35 @@ def resize_frame(img: np.ndarray, width: int, height: int) -> np.ndarray:
     return cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA)
 
 
-class TemporalScoreFilter:
-    """The scores of a sequence's frames, filtered across time (``run`` and the validation metric alike).
+def neighbourhood_min(scores: np.ndarray) -> np.ndarray:
+    """Each cell's minimum over its 3×3 neighbourhood (itself included; the border cells over the neighbours they
+    have). (M, N) → (M, N)."""
+    s = np.asarray(scores, dtype=np.float64)
+    p = np.pad(s, 1, mode="edge")
+    M, N = s.shape
+    return np.min([p[i:i + M, j:j + N] for i in range(3) for j in range(3)], axis=0)
+
+
+class ScoreFilter:
+    """The scores of a sequence's frames, filtered across time and space (``run`` and the validation metric alike).
 
     1. ``smoothing`` in [0, 1): exponential moving average ``e_t = (1 − a)·raw_t + a·e_{t−1}`` (0 = none);
     2. ``min_frames`` ≥ 1: each cell's minimum of ``e`` over the last ``min_frames`` frames (1 = none), so a cell
        that looked inconsistent in one of them stays out of the mask. A moving object's low scores move with it;
        the minimum covers the cells it has just left, where an average lags behind it and lets them back in;
-    3. normalised to sum to 1.
+    3. ``neighbour_min`` in [0, 1]: ``(1 − w)·m + w·min_3×3(m)`` of that minimum ``m`` (0 = none): a cell next to a
+       low one ranks lower. The grid's cells are about 31 px wide, so a moving object's border cells hold part of
+       the object beside static texture and score between the two;
+    4. normalised to sum to 1.
     """
 
-    def __init__(self, smoothing: float = 0.0, min_frames: int = 1, source: str = "attention"):
-        check_temporal_rule(smoothing, min_frames, ("attention smoothing", "attention min_frames"), source)
+    def __init__(self, smoothing: float = 0.0, min_frames: int = 1, neighbour_min: float = 0.0,
+                 source: str = "attention"):
+        check_score_rule(smoothing, min_frames, neighbour_min,
+                         ("attention smoothing", "attention min_frames", "attention neighbour_min"), source)
         self.smoothing = smoothing
         self.min_frames = min_frames
+        self.neighbour_min = neighbour_min
         self._prev: np.ndarray | None = None
         self._recent: deque = deque(maxlen=min_frames)
 
@@ -66,26 +81,31 @@ class TemporalScoreFilter:
             e = (1 - self.smoothing) * e + self.smoothing * self._prev
         e = e / e.sum()
         self._prev = e
-        if self.min_frames == 1:
-            return e
-        if self._recent and self._recent[-1].shape != e.shape:
-            self._recent.clear()
-        self._recent.append(e)
-        out = np.min(np.stack(self._recent), axis=0) if len(self._recent) > 1 else e
-        return out / out.sum()
+        out = e
+        if self.min_frames > 1:
+            if self._recent and self._recent[-1].shape != e.shape:
+                self._recent.clear()
+            self._recent.append(e)
+            out = np.min(np.stack(self._recent), axis=0) if len(self._recent) > 1 else e
+            out = out / out.sum()
+        if self.neighbour_min > 0:
+            w = self.neighbour_min
+            out = (1 - w) * out + w * neighbourhood_min(out)
+            out = out / out.sum()
+        return out
 
 
 class AttentionScorer:
     """Score grids from a trained LdynoNet (FeatureNet + AttentionNet only; PoseNet is not run).
 
-    ``smoothing`` / ``min_frames``: the :class:`TemporalScoreFilter` applied across consecutive calls (defaults:
-    none). :meth:`score_frame` feeds a sequence frame by frame and pairs each frame with the one ``pair_gap``
+    ``smoothing`` / ``min_frames`` / ``neighbour_min``: the :class:`ScoreFilter` applied across consecutive calls
+    (defaults: none). :meth:`score_frame` feeds a sequence frame by frame and pairs each frame with the one ``pair_gap``
     frames before it (the model's config). Call :meth:`reset` between sequences.
     """
 
     def __init__(self, model: LdynoNet, *, device: str = "cpu", threads: int | None = None, smoothing: float = 0.0,
-                 min_frames: int = 1, source: str = "model"):
-        self.filter = TemporalScoreFilter(smoothing, min_frames, source)
+                 min_frames: int = 1, neighbour_min: float = 0.0, source: str = "model"):
+        self.filter = ScoreFilter(smoothing, min_frames, neighbour_min, source)
         self.model = model.to(device).eval()
         self.config: ModelConfig = model.cfg
         self.device = torch.device(device)
@@ -96,13 +116,13 @@ class AttentionScorer:
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: str = "cpu", threads: int | None = None,
-                        smoothing: float = 0.0, min_frames: int = 1,
+                        smoothing: float = 0.0, min_frames: int = 1, neighbour_min: float = 0.0,
                         expected: ModelConfig | None = None) -> "AttentionScorer":
         """Load ``path`` (InputError when missing / not a checkpoint / weights that do not fit / a model config
         other than ``expected``, naming the differing keys)."""
         ckpt = load_checkpoint(path)
         return cls(model_from_checkpoint(ckpt, path, expected), device=device, threads=threads,
-                   smoothing=smoothing, min_frames=min_frames, source=str(path))
+                   smoothing=smoothing, min_frames=min_frames, neighbour_min=neighbour_min, source=str(path))
 
     @property
     def grid_shape(self) -> tuple[int, int]:

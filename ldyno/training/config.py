@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from ldyno.model.config import ModelConfig, check_temporal_rule
+from ldyno.model.config import ModelConfig, check_score_rule
 
 
 @dataclass(frozen=True)
@@ -75,7 +75,8 @@ class TrainConfig:
                                   #   (an evaluation aid, never the default)
     val_keep_ratio: float = 0.51  # validation mask metric (--val-path sequences): the mask's kept area, as run's
     val_smoothing: float = 0.0    # ... its attention smoothing (run's attention_smoothing default)
-    val_min_frames: int = 5       # ... and its minimum over recent frames (run's attention_min_frames default)
+    val_min_frames: int = 5       # ... its minimum over recent frames (run's attention_min_frames default)
+    val_neighbour_min: float = 0.0  # ... and its 3×3 neighbourhood minimum's weight (run's attention_neighbour_min)
     val_select: Literal["informedness", "dynamic_ratio"] = "informedness"  # the metric that picks RUN/best.pt:
                                   #   static recall − dynamic recall of the mask (highest; 0 = full image or
                                   #   random), or the dynamic share of its keypoints alone (lowest; blind to a
@@ -98,7 +99,8 @@ class TrainConfig:
             raise InputError("train.consistency.inconsistent_cell_count must be >= 0")
         if not 0.0 < self.val_keep_ratio <= 1.0:
             raise InputError(f"train.val_keep_ratio must be in (0, 1], got {self.val_keep_ratio}")
-        check_temporal_rule(self.val_smoothing, self.val_min_frames, ("train.val_smoothing", "train.val_min_frames"))
+        check_score_rule(self.val_smoothing, self.val_min_frames, self.val_neighbour_min,
+                         ("train.val_smoothing", "train.val_min_frames", "train.val_neighbour_min"))
         if not 0.0 <= self.weight_average < 1.0:
             raise InputError(f"train.weight_average must be in [0, 1), got {self.weight_average}")
         if not 0.0 <= self.lr_min_ratio <= 1.0:

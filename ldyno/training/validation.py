@@ -3,8 +3,8 @@
 On each validation sequence (synthetic, with the renderer's ``cam0/dynamic_mask``) the full-image ORB keypoints
 of every frame are detected once and flagged dynamic from the mask (ground truth used for this metric only,
 never as a training target). Each epoch the model scores every pair as ``run`` does (frame k − pair_gap with
-frame k, the first frame with itself; scores filtered across frames by ``val_smoothing`` and ``val_min_frames`` as
-``run`` filters them, :class:`ldyno.model.inference.TemporalScoreFilter`), keeps the top cells of
+frame k, the first frame with itself; scores filtered by ``val_smoothing``, ``val_min_frames`` and ``val_neighbour_min``
+as ``run`` filters them, :class:`ldyno.model.inference.ScoreFilter`), keeps the top cells of
 ``val_keep_ratio`` of the area (:func:`frontend.masking.select_cells`), and per frame it scores the mask as a classifier of
 static keypoints:
 
@@ -32,7 +32,7 @@ from frontend.detectors import DetectorConfig, create_detector, keypoint_pixels
 from frontend.masking import keypoint_cells, select_cells
 from ldyno.data.sequence import Sequence
 from ldyno.errors import InputError
-from ldyno.model.inference import TemporalScoreFilter
+from ldyno.model.inference import ScoreFilter
 from ldyno.training.config import TrainConfig
 from ldyno.model.inference import resize_frame
 
@@ -96,7 +96,7 @@ def mask_metric(model, vals: list[ValidationSequence], cfg: TrainConfig, device)
     try:
         for v in vals:
             raw = frame_scores(model, v.frames, device, cfg.model.pair_gap)
-            filt = TemporalScoreFilter(cfg.val_smoothing, cfg.val_min_frames)
+            filt = ScoreFilter(cfg.val_smoothing, cfg.val_min_frames, cfg.val_neighbour_min)
             ratios, recalls, drecalls, counts = [], [], [], []
             for k in range(len(raw)):
                 s = filt(raw[k])

@@ -14,7 +14,7 @@ from ldyno.errors import InputError
 from ldyno.model import LdynoNet, ModelConfig
 from ldyno.model.checkpoint import checkpoint_bytes, weights_sha256
 from ldyno.model.config import to_dict
-from ldyno.model.inference import AttentionScorer, TemporalScoreFilter, benchmark
+from ldyno.model.inference import AttentionScorer, ScoreFilter, benchmark
 from ldyno.model.net import count_parameters
 
 TINY = ModelConfig(input_width=32, input_height=24, encoder_channels=(8, 8), stride=8, feature_channels=16,
@@ -131,7 +131,7 @@ def test_temporal_min_keeps_a_cell_out_for_min_frames():
     flat = np.full((2, 3), 1.0)
     dip = flat.copy()
     dip[0, 1] = 0.1                       # the cell (0, 1) looks inconsistent in this frame only
-    filt = TemporalScoreFilter(min_frames=3)
+    filt = ScoreFilter(min_frames=3)
     outs = [filt(g) for g in (flat, dip, flat, flat, flat)]
     held = np.full((2, 3), 1 / 6)          # min of the normalised grids flat/6 and dip/5.1
     held[0, 1] = 0.1 / 5.1
@@ -147,7 +147,7 @@ def test_temporal_min_keeps_a_cell_out_for_min_frames():
 def test_temporal_filter_smooths_first_then_takes_the_minimum():
     rng = np.random.default_rng(1)
     raw = [rng.uniform(0.1, 1.0, (3, 4)) for _ in range(4)]
-    filt = TemporalScoreFilter(smoothing=0.5, min_frames=2)
+    filt = ScoreFilter(smoothing=0.5, min_frames=2)
     e, ema, got = None, [], []
     for r in raw:                          # the EMA of normalised grids, by hand
         x = r if e is None else 0.5 * r + 0.5 * e
@@ -158,32 +158,59 @@ def test_temporal_filter_smooths_first_then_takes_the_minimum():
         m = ema[k] if k == 0 else np.minimum(ema[k], ema[k - 1])
         np.testing.assert_allclose(got[k], m / m.sum(), rtol=1e-12)
     # min_frames 1 is the EMA alone, smoothing 0 and min_frames 1 the normalised raw grid
-    one = TemporalScoreFilter(smoothing=0.5)
+    one = ScoreFilter(smoothing=0.5)
     np.testing.assert_allclose([one(r) for r in raw], ema, rtol=1e-12)
-    none = TemporalScoreFilter()
+    none = ScoreFilter()
     np.testing.assert_allclose(none(raw[2]), raw[2] / raw[2].sum(), rtol=1e-12)
     for bad in (0, -1, 2.5, True):
         with pytest.raises(InputError, match="min_frames"):
-            TemporalScoreFilter(min_frames=bad)
+            ScoreFilter(min_frames=bad)
 
 
-@pytest.mark.parametrize("smoothing, min_frames, bad_key", [(1.0, 5, 0), (-0.1, 5, 0), (True, 5, 0), (0.5, 0, 1),
-                                                            (0.5, 2.5, 1), (0.5, True, 1)])
-def test_the_temporal_rule_is_checked_alike_by_run_train_and_the_filter(smoothing, min_frames, bad_key):
-    """One range check for the three places that configure the temporal rule; each error names its own key."""
+@pytest.mark.parametrize("smoothing, min_frames, neighbour_min, bad_key",
+                         [(1.0, 5, 0.0, 0), (-0.1, 5, 0.0, 0), (True, 5, 0.0, 0), (0.5, 0, 0.0, 1), (0.5, 2.5, 0.0, 1),
+                          (0.5, True, 0.0, 1), (0.5, 5, -0.1, 2), (0.5, 5, 1.5, 2), (0.5, 5, True, 2)])
+def test_the_score_rule_is_checked_alike_by_run_train_and_the_filter(smoothing, min_frames, neighbour_min, bad_key):
+    """One range check for the three places that configure the score filter; each error names its own key."""
     from ldyno.pipeline import RunConfig
     from ldyno.training.config import TrainConfig
-    cases = [(lambda: TemporalScoreFilter(smoothing, min_frames), ("attention smoothing", "attention min_frames")),
-             (lambda: RunConfig(attention_smoothing=smoothing, attention_min_frames=min_frames).validate(),
-              ("attention_smoothing", "attention_min_frames")),
-             (lambda: TrainConfig(val_smoothing=smoothing, val_min_frames=min_frames).validate(),
-              ("train.val_smoothing", "train.val_min_frames"))]
+    cases = [(lambda: ScoreFilter(smoothing, min_frames, neighbour_min),
+              ("attention smoothing", "attention min_frames", "attention neighbour_min")),
+             (lambda: RunConfig(attention_smoothing=smoothing, attention_min_frames=min_frames,
+                                attention_neighbour_min=neighbour_min).validate(),
+              ("attention_smoothing", "attention_min_frames", "attention_neighbour_min")),
+             (lambda: TrainConfig(val_smoothing=smoothing, val_min_frames=min_frames,
+                                  val_neighbour_min=neighbour_min).validate(),
+              ("train.val_smoothing", "train.val_min_frames", "train.val_neighbour_min"))]
     for make, keys in cases:
         with pytest.raises(InputError, match=keys[bad_key]):
             make()
-    TemporalScoreFilter(0.5, 5)
-    RunConfig(attention_smoothing=0.5, attention_min_frames=5).validate()
-    TrainConfig(val_smoothing=0.5, val_min_frames=5).validate()
+    ScoreFilter(0.5, 5, 1.0)
+    RunConfig(attention_smoothing=0.5, attention_min_frames=5, attention_neighbour_min=1.0).validate()
+    TrainConfig(val_smoothing=0.5, val_min_frames=5, val_neighbour_min=1.0).validate()
+
+
+def test_the_neighbourhood_minimum_lowers_the_cells_beside_a_low_one():
+    """A 4×5 grid with one low cell: with weight w every cell of its 3×3 neighbourhood (border cells: the neighbours
+    they have) becomes (1 − w)·itself + w·low, the others stay; then the grid is normalised (hand-computed)."""
+    grid = np.full((4, 5), 0.05)
+    grid[0, 4] = 0.2                      # a corner cell, high
+    grid[2, 1] = 0.01                     # the low cell (a moving object's)
+    flat = grid / grid.sum()
+    np.testing.assert_allclose(ScoreFilter()(grid), flat, rtol=1e-12)
+    for w in (0.25, 1.0):
+        expect = flat.copy()
+        for r in (1, 2, 3):
+            for c in (0, 1, 2):
+                expect[r, c] = (1 - w) * flat[r, c] + w * flat[2, 1]
+        expect[0, 4] = (1 - w) * flat[0, 4] + w * flat[0, 3]    # the high corner takes its neighbours' 0.05
+        got = ScoreFilter(neighbour_min=w)(grid)
+        np.testing.assert_allclose(got, expect / expect.sum(), rtol=1e-12)
+        # with a temporal minimum too, the neighbourhood acts on the minimum over the frames
+        filt = ScoreFilter(min_frames=2, neighbour_min=w)
+        filt(grid)
+        np.testing.assert_allclose(filt(np.full((4, 5), 0.05)),
+                                   ScoreFilter(neighbour_min=w)(np.minimum(flat, 0.05)), rtol=1e-12)
 
 
 def test_scorer_applies_the_temporal_minimum():
