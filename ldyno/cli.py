@@ -63,6 +63,11 @@ EPILOG_ATE = """examples:
   ldyno-vio ate --gt out/a/groundtruth.tum --est out/a/trajectory.tum --json
   ldyno-vio ate --gt out/a/groundtruth.tum --constant-pose        # the never-moving baseline, scored the same way
 """
+EPILOG_RPE = """examples:
+  ldyno-vio rpe --gt out/a/groundtruth.tum --est out/a/trajectory.tum --delta 100      # drift over 5 s at 20 Hz
+  ldyno-vio rpe --gt out/a/groundtruth.tum --est out/a/trajectory.tum --delta 1 --delta-unit m --json
+  ldyno-vio rpe --gt KITTI_00_gt.txt --est KITTI_00_ORB.txt --format kitti --delta 100 --delta-unit m --align sim3
+"""
 EPILOG_PLOT = """examples:
   ldyno-vio plot out/demo                            # figures into out/demo/plots/
   ldyno-vio plot out/demo out/demo/full --out out/figs --force
@@ -137,6 +142,23 @@ def build_parser() -> argparse.ArgumentParser:
                    help="format of both files (default: detect each: folder/.csv = euroc, 8 fields = tum, 12 = kitti)")
     p.add_argument("--align", choices=["se3", "sim3", "none"], default="se3",
                    help="Umeyama alignment of the estimate: se3 (metric), sim3 (+scale, for VO), none")
+    p.add_argument("--max-diff-s", type=float, default=0.01, help="max timestamp difference when pairing poses (s)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    _add_common(p, out=False, seed=False)
+
+    p = sub.add_parser("rpe", help="evo RPE (relative pose error, drift over a distance or a number of frames) of an "
+                       "estimate file against ground truth", epilog=EPILOG_RPE, formatter_class=fmt)
+    p.add_argument("--gt", required=True, help="ground-truth file (or EuRoC sequence folder)")
+    p.add_argument("--est", required=True, help="estimated trajectory file")
+    p.add_argument("--format", choices=["euroc", "tum", "kitti"], default=None,
+                   help="format of both files (default: detect each: folder/.csv = euroc, 8 fields = tum, 12 = kitti)")
+    p.add_argument("--delta", type=float, default=1, help="spacing of the pose pairs (default 1)")
+    p.add_argument("--delta-unit", choices=["frames", "m"], default="frames",
+                   help="unit of --delta: frames (poses) or metres of ground-truth path")
+    p.add_argument("--align", choices=["none", "se3", "sim3"], default="none",
+                   help="sim3 first fixes a scale-free estimate's scale; none and se3 give the same RPE")
+    p.add_argument("--all-pairs", action="store_true",
+                   help="every pose as a start (evo's --all_pairs) instead of consecutive, non-overlapping pairs")
     p.add_argument("--max-diff-s", type=float, default=0.01, help="max timestamp difference when pairing poses (s)")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     _add_common(p, out=False, seed=False)
@@ -259,6 +281,14 @@ def _cmd_ate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_rpe(args: argparse.Namespace) -> int:
+    from ldyno.evaluation.metrics import format_rpe, rpe_files
+    stats = rpe_files(args.gt, args.est, fmt=args.format, delta=args.delta, delta_unit=args.delta_unit,
+                      align=args.align, max_diff_s=args.max_diff_s, all_pairs=args.all_pairs)
+    print(json.dumps(stats, indent=2) if args.json else format_rpe(stats))
+    return 0
+
+
 def _cmd_plot(args: argparse.Namespace) -> int:
     from ldyno.evaluation.results import plot_results
     summary = plot_results(args.results, args.out, force=args.force, video=args.video,
@@ -358,6 +388,7 @@ HANDLERS = {
     "run": _cmd_run,
     "train": _cmd_train,
     "ate": _cmd_ate,
+    "rpe": _cmd_rpe,
     "plot": _cmd_plot,
     "synth": _cmd_synth,
     "info": _cmd_info,

@@ -262,6 +262,32 @@ def ate_files(gt_path, est_path, fmt: str | None = None, align: str = "se3", max
     return ape(ref, est, align=align, max_diff_s=max_diff_s).stats()
 
 
+def rpe_files(gt_path, est_path, fmt: str | None = None, delta: float = 1, delta_unit: str = "frames",
+              align: str = "none", max_diff_s: float = 0.01, all_pairs: bool = False) -> dict:
+    """RPE statistics of two trajectory files (the ``rpe`` subcommand); ``fmt`` None = detect each."""
+    from ldyno.evaluation.trajectories import read_trajectory
+    if not delta > 0:
+        raise InputError(f"RPE delta must be > 0, got {delta}")
+    if delta_unit == "frames" and float(delta) != int(delta):
+        raise InputError(f"RPE delta in frames must be a whole number, got {delta}")
+    ref = read_trajectory(gt_path, fmt)
+    est = read_trajectory(est_path, fmt)
+    d = int(delta) if delta_unit == "frames" else float(delta)
+    return rpe(ref, est, delta=d, delta_unit=delta_unit, align=align, max_diff_s=max_diff_s,
+               all_pairs=all_pairs).stats()
+
+
+def format_rpe(stats: dict) -> str:
+    """Human-readable lines for :meth:`RpeResult.stats`."""
+    unit = "frame" + ("s" if stats["delta"] != 1 else "") if stats["delta_unit"] == "frames" else "m of path"
+    lines = [f"RPE over pose pairs {stats['delta']:g} {unit} apart, alignment {stats['alignment']}, "
+             f"{stats['n']} pairs"]
+    for key, name in (("trans_m", "translation (m)"), ("rot_deg", "rotation (deg)")):
+        lines.append(f"  {name}")
+        lines += [f"    {k:<7s}{stats[key][k]:.6f}" for k in ("rmse", "mean", "median", "std", "min", "max")]
+    return "\n".join(lines)
+
+
 def format_ape(stats: dict) -> str:
     """Human-readable lines for :meth:`ApeResult.stats`."""
     lines = [f"APE translation (m), alignment {stats['alignment']}, {stats['n']} poses"]

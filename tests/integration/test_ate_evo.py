@@ -214,3 +214,74 @@ def test_float_seconds_of_the_file_decide_ties_as_in_evo(tmp_path: Path):
     # the check has teeth: seconds from integer ns would pair some ties with the other neighbour
     i_est, i_ref = sync.matching_time_indices(ns_to_s(traj.t_ns), ns_to_s(ref.t_ns), 0.01)
     assert np.count_nonzero(ref.seconds[i_ref] != ref_e.timestamps) > 0
+
+
+def _evo_rpe_stats(gt: Path, est: Path, reader: str, delta: float, unit: str, relation: str) -> dict:
+    """evo_rpe's figures via evo's API only (no alignment; consecutive pairs, as evo_rpe without --all_pairs)."""
+    from evo.core import metrics, sync
+    from evo.main_rpe import rpe
+    from evo.tools import file_interface
+    read = {"tum": file_interface.read_tum_trajectory_file, "kitti": file_interface.read_kitti_poses_file}
+    ref, traj = read[reader](str(gt)), read[reader](str(est))
+    if reader != "kitti":
+        ref, traj = sync.associate_trajectories(ref, traj, max_diff=0.01, offset_2=0.0)
+    rel = {"t": metrics.PoseRelation.translation_part, "r": metrics.PoseRelation.rotation_angle_deg}[relation]
+    res = rpe(ref, traj, rel, delta=delta, delta_unit={"frames": metrics.Unit.frames, "m": metrics.Unit.meters}[unit],
+              all_pairs=False)
+    return {**{k: float(res.stats[k]) for k in STATS}, "n": len(res.np_arrays["error_array"])}
+
+
+def _ours_rpe(gt: Path, est: Path, args: list[str], capsys) -> dict:
+    rc = main(["rpe", "--gt", str(gt), "--est", str(est), *args, "--json"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    return json.loads(out)
+
+
+def test_rpe_matches_evo_api(kitti00: Path, tmp_path: Path, capsys, request):
+    """`ldyno-vio rpe` against evo's own RPE: the written float-second TUM pair (20 frames) and the KITTI pair
+    (100 frames and 100 m of path), translation and rotation, to 1e-6."""
+    gt, est, _, _ = _write_pair("tum-float-s", tmp_path)
+    cases = [(gt, est, "tum", 20, "frames"), (kitti00 / "KITTI_00_gt.txt", kitti00 / "KITTI_00_ORB.txt", "kitti", 100,
+                                                "frames"), (kitti00 / "KITTI_00_gt.txt", kitti00 / "KITTI_00_ORB.txt",
+                                                            "kitti", 100, "m")]
+    for g, e, reader, delta, unit in cases:
+        ours = _ours_rpe(g, e, ["--delta", str(delta), "--delta-unit", unit], capsys)
+        assert (ours["delta"], ours["delta_unit"], ours["alignment"]) == (delta, unit, "none")
+        for rel, key in (("t", "trans_m"), ("r", "rot_deg")):
+            evo = _evo_rpe_stats(g, e, reader, delta, unit, rel)
+            worst = _assert_same({**ours[key], "n": ours["n"]}, evo)
+            _show(request, capsys, f"rpe {reader} {delta} {unit} {key}: n={evo['n']} rmse={evo['rmse']:.6f} "
+                                   f"max |ours - evo| = {worst:.1e}")
+
+
+def test_rpe_of_a_known_drift_from_files(tmp_path: Path, capsys):
+    """Closed form through the CLI: a straight line at 0.05 m per frame, the estimate 2 % long and yawing
+    0.001 rad per frame → over 20 frames 0.02 rad per pair and the translation error below; a non-positive or
+    fractional frame delta is an error (exit 2)."""
+    n = 201
+    t_s = np.arange(n) * 0.05
+    gt_T = np.tile(np.eye(4), (n, 1, 1))
+    gt_T[:, 0, 3] = 0.05 * np.arange(n)
+    est_T = gt_T.copy()
+    est_T[:, 0, 3] *= 1.02
+    for i in range(n):
+        c, s = np.cos(0.001 * i), np.sin(0.001 * i)
+        est_T[i, :2, :2] = [[c, -s], [s, c]]
+    stamps = [f"{T0_S + t:.6f}" for t in t_s]
+    gt, est = tmp_path / "gt.txt", tmp_path / "est.txt"
+    gt.write_text(_tum_text(stamps, gt_T))
+    est.write_text(_tum_text(stamps, est_T))
+    ours = _ours_rpe(gt, est, ["--delta", "20"], capsys)
+    assert ours["n"] == 10
+    np.testing.assert_allclose(ours["rot_deg"]["max"], np.degrees(0.02), rtol=1e-6)
+    np.testing.assert_allclose(ours["rot_deg"]["min"], np.degrees(0.02), rtol=1e-6)
+    # pair i → i + 20: the truth moves (1, 0, 0) m; the estimate moves R_iᵀ (1.02, 0, 0) in its own frame i
+    # (R_i = yaw 0.001·i), so the error is |(1.02 cos θ_i − 1, −1.02 sin θ_i)| (evo: (Q_i⁻¹Q_j)⁻¹ (P_i⁻¹P_j))
+    errs = [np.hypot(np.cos(0.001 * i) * 1.02 - 1.0, -np.sin(0.001 * i) * 1.02) for i in range(0, n - 20, 20)]
+    assert ours["trans_m"]["max"] == pytest.approx(max(errs), rel=1e-6)
+    assert ours["trans_m"]["min"] == pytest.approx(min(errs), rel=1e-6)
+    assert ours["trans_m"]["rmse"] == pytest.approx(float(np.sqrt(np.mean(np.square(errs)))), rel=1e-6)
+    for bad in (["--delta", "0"], ["--delta", "2.5"]):
+        assert main(["rpe", "--gt", str(gt), "--est", str(est), *bad]) == 2
+        assert capsys.readouterr().err.startswith("error: RPE delta")
