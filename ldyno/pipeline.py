@@ -73,8 +73,12 @@ class RunConfig:
                                            #   (1 = off): a cell that looked inconsistent recently stays out
                                            #   (ldyno.model.inference.ScoreFilter). Chosen on validation
                                            #   seeds 200-202 (mask informedness 0.378 with EMA 0.9 → 0.431; README)
-    attention_neighbour_min: float = 0.0   # ... then (1 − w)·score + w·(its 3×3 neighbourhood's minimum), w in
-                                           #   [0, 1] (0 = off): a moving object's border cells rank lower
+    attention_neighbour_min: float = 0.5   # ... then (1 − w)·score + w·(its 3×3 neighbourhood's minimum), w in
+                                           #   [0, 1] (0 = off): a moving object's border cells rank lower. Chosen
+                                           #   on validation (session 28, README "The mask's neighbourhood"): mask
+                                           #   informedness median 0.573 → 0.580 over 14 sequences, true outliers /
+                                           #   oracle 1.13 → 1.05 (vo bench, seeds 200-209), VIO replays 200-204
+                                           #   median 0.080 → 0.078 m
     oracle_dilate_px: int = 8              # oracle mask: dilation of dynamic_mask before it is cut out
     match_ratio: float = 0.8               # Lowe ratio of the mutual-nearest-neighbour matcher
     label_threshold_px: float = 2.0        # ground-truth labels: a match is a true inlier within this reprojection

@@ -1,5 +1,8 @@
 # ldyno-vio train --config for the shipped checkpoint (ldyno/checkpoints/README.md); keys not named are defaults.
-# Since session 25 every key below is also TrainConfig's default: the file records the recipe explicitly.
+# Since session 25 every key below but val_neighbour_min is also TrainConfig's default: the file records the recipe
+# explicitly.
+val_neighbour_min: 0.0    # the epoch was picked without run's neighbourhood rule (added in session 28, default 0.5
+                          #   since; with it the same run's best epoch is another: checkpoint README)
 objective: consistency    # the per-cell consistency BCE alone (validation: pose+consistency and pose got worse)
 lr: 2.0e-4                # at 1e-3 the validation mask metric was best after the first epoch and then got worse
 lr_schedule: cosine       # from lr down to lr · lr_min_ratio (0.1) over the run's epochs

@@ -76,7 +76,7 @@ class TrainConfig:
     val_keep_ratio: float = 0.51  # validation mask metric (--val-path sequences): the mask's kept area, as run's
     val_smoothing: float = 0.0    # ... its attention smoothing (run's attention_smoothing default)
     val_min_frames: int = 5       # ... its minimum over recent frames (run's attention_min_frames default)
-    val_neighbour_min: float = 0.0  # ... and its 3×3 neighbourhood minimum's weight (run's attention_neighbour_min)
+    val_neighbour_min: float = 0.5  # ... and its 3×3 neighbourhood minimum's weight (run's attention_neighbour_min)
     val_select: Literal["informedness", "dynamic_ratio"] = "informedness"  # the metric that picks RUN/best.pt:
                                   #   static recall − dynamic recall of the mask (highest; 0 = full image or
                                   #   random), or the dynamic share of its keypoints alone (lowest; blind to a

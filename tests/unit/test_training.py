@@ -256,7 +256,9 @@ def test_weight_average_closed_form():
 
 def test_defaults_are_the_shipped_recipe():
     """`ldyno-vio train` without --config trains the shipped checkpoint's way: the recipe file and the checkpoint's
-    stored train config both merge onto TrainConfig() without changing a key."""
+    stored train config both merge onto TrainConfig() without changing a key but one. That one is
+    ``val_neighbour_min``: the shipped run picked its epoch without run's neighbourhood rule (session 28 added it),
+    so the recipe file pins 0 and the checkpoint, written before the key existed, does not name it."""
     from pathlib import Path
 
     import yaml
@@ -265,7 +267,10 @@ def test_defaults_are_the_shipped_recipe():
     from ldyno.model.checkpoint import load_checkpoint
     from ldyno.pipeline import SHIPPED_CHECKPOINT
     recipe = yaml.safe_load((Path(SHIPPED_CHECKPOINT).parent / "train_synth.yaml").read_text())
-    assert to_dict(merge(TrainConfig(), recipe)) == to_dict(TrainConfig())
+    assert recipe["val_neighbour_min"] == 0.0 and TrainConfig().val_neighbour_min == 0.5
+    selection = {"val_neighbour_min": 0.0}
+    assert to_dict(merge(TrainConfig(), recipe)) == to_dict(merge(TrainConfig(), selection))
     stored = load_checkpoint(SHIPPED_CHECKPOINT)["train_config"]
-    assert to_dict(merge(TrainConfig(), stored)) == to_dict(TrainConfig())
+    assert "val_neighbour_min" not in stored
+    assert to_dict(merge(TrainConfig(), {**stored, **selection})) == to_dict(merge(TrainConfig(), selection))
     assert TrainConfig().objective == "consistency" and TrainConfig().model.input_width == 384   # not vacuous
