@@ -277,7 +277,8 @@ def test_rpe_of_a_known_drift_from_files(tmp_path: Path, capsys):
     np.testing.assert_allclose(ours["rot_deg"]["max"], np.degrees(0.02), rtol=1e-6)
     np.testing.assert_allclose(ours["rot_deg"]["min"], np.degrees(0.02), rtol=1e-6)
     # pair i → i + 20: the truth moves (1, 0, 0) m; the estimate moves R_iᵀ (1.02, 0, 0) in its own frame i
-    # (R_i = yaw 0.001·i), so the error is |(1.02 cos θ_i − 1, −1.02 sin θ_i)| (evo: (Q_i⁻¹Q_j)⁻¹ (P_i⁻¹P_j))
+    # (R_i = yaw 0.001·i), so the error is |(1.02 cos θ_i − 1, −1.02 sin θ_i)|
+    # (evo's relative error (Q_i⁻¹Q_j)⁻¹ (P_i⁻¹P_j))
     errs = [np.hypot(np.cos(0.001 * i) * 1.02 - 1.0, -np.sin(0.001 * i) * 1.02) for i in range(0, n - 20, 20)]
     assert ours["trans_m"]["max"] == pytest.approx(max(errs), rel=1e-6)
     assert ours["trans_m"]["min"] == pytest.approx(min(errs), rel=1e-6)
