@@ -279,7 +279,10 @@ def rpe_files(gt_path, est_path, fmt: str | None = None, delta: float = 1, delta
 
 def format_rpe(stats: dict) -> str:
     """Human-readable lines for :meth:`RpeResult.stats`."""
-    unit = "frame" + ("s" if stats["delta"] != 1 else "") if stats["delta_unit"] == "frames" else "m of path"
+    if stats["delta_unit"] == "frames":
+        unit = "frame" if stats["delta"] == 1 else "frames"
+    else:
+        unit = "m of path"
     lines = [f"RPE over pose pairs {stats['delta']:g} {unit} apart, alignment {stats['alignment']}, "
              f"{stats['n']} pairs"]
     for key, name in (("trans_m", "translation (m)"), ("rot_deg", "rotation (deg)")):

@@ -283,6 +283,10 @@ def test_rpe_of_a_known_drift_from_files(tmp_path: Path, capsys):
     assert ours["trans_m"]["max"] == pytest.approx(max(errs), rel=1e-6)
     assert ours["trans_m"]["min"] == pytest.approx(min(errs), rel=1e-6)
     assert ours["trans_m"]["rmse"] == pytest.approx(float(np.sqrt(np.mean(np.square(errs)))), rel=1e-6)
+    assert main(["rpe", "--gt", str(gt), "--est", str(est), "--delta", "20"]) == 0   # the text form, same figures
+    text = capsys.readouterr().out.splitlines()
+    assert text[0] == "RPE over pose pairs 20 frames apart, alignment none, 10 pairs"
+    assert text[2] == f"    rmse   {ours['trans_m']['rmse']:.6f}" and text[9] == f"    rmse   {ours['rot_deg']['rmse']:.6f}"
     for bad in (["--delta", "0"], ["--delta", "2.5"]):
         assert main(["rpe", "--gt", str(gt), "--est", str(est), *bad]) == 2
         assert capsys.readouterr().err.startswith("error: RPE delta")
