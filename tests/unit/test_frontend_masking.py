@@ -74,3 +74,23 @@ def test_the_random_controls_track_mask_is_the_same_held_draw_at_the_tracks_area
     assert np.all(tracks[keep])                                      # nested: the keep cells are track cells
     same = _MaskMaker(RunConfig(mask="random", keep_ratio=0.51, seed=3), None, hw)
     assert same.track_mask(keep, None) is keep                       # unset: the keep mask itself
+
+
+def test_the_runs_learned_mask_ranks_cells_with_its_neighbourhood_rule():
+    """run's learned mask scores = the shipped scorer's 5-frame minimum m, then (1 − w)·m + w·min₃ₓ₃(m) normalised,
+    for the configured w (0 = the minimum alone); its kept cells are the top cells of those scores."""
+    from ldyno.model.inference import AttentionScorer, neighbourhood_min
+    from ldyno.pipeline import SHIPPED_CHECKPOINT, RunConfig, _MaskMaker
+    rng = np.random.default_rng(4)
+    hw = (480, 752)
+    frames = [rng.integers(0, 256, hw, dtype=np.uint8) for _ in range(3)]
+    plain = AttentionScorer.from_checkpoint(SHIPPED_CHECKPOINT, threads=1, min_frames=5)
+    m = [plain.score_frame(f) for f in frames]
+    for w in (0.0, 0.5):
+        mm = _MaskMaker(RunConfig(mask="learned", attention_neighbour_min=w, threads=1), None, hw)
+        for k, f in enumerate(frames):
+            mask, scores, cells, _ = mm(k, f)
+            expect = (1 - w) * m[k] + w * neighbourhood_min(m[k])
+            np.testing.assert_allclose(scores, expect / expect.sum(), rtol=1e-12)
+            np.testing.assert_array_equal(cells, select_cells(scores, 0.51, hw))
+    assert RunConfig().attention_neighbour_min == 0.5
