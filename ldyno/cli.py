@@ -75,6 +75,14 @@ EPILOG_PLOT = """examples:
 """
 
 
+def _add_trajectory_file_options(p: argparse.ArgumentParser) -> None:
+    """The options `ate` and `rpe` share for reading and pairing two trajectory files, and printing the result."""
+    p.add_argument("--format", choices=["euroc", "tum", "kitti"], default=None,
+                   help="format of both files (default: detect each: folder/.csv = euroc, 8 fields = tum, 12 = kitti)")
+    p.add_argument("--max-diff-s", type=float, default=0.01, help="max timestamp difference when pairing poses (s)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+
+
 def _add_common(p: argparse.ArgumentParser, *, out: bool = True, seed: bool = True) -> None:
     if out:
         p.add_argument("--out", required=True, help="output path (a folder unless said otherwise)")
@@ -138,20 +146,15 @@ def build_parser() -> argparse.ArgumentParser:
     est.add_argument("--est", help="estimated trajectory file")
     est.add_argument("--constant-pose", action="store_true",
                      help="score the baseline that holds the first ground-truth pose (no estimate file)")
-    p.add_argument("--format", choices=["euroc", "tum", "kitti"], default=None,
-                   help="format of both files (default: detect each: folder/.csv = euroc, 8 fields = tum, 12 = kitti)")
     p.add_argument("--align", choices=["se3", "sim3", "none"], default="se3",
                    help="Umeyama alignment of the estimate: se3 (metric), sim3 (+scale, for VO), none")
-    p.add_argument("--max-diff-s", type=float, default=0.01, help="max timestamp difference when pairing poses (s)")
-    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    _add_trajectory_file_options(p)
     _add_common(p, out=False, seed=False)
 
     p = sub.add_parser("rpe", help="evo RPE (relative pose error, drift over a distance or a number of frames) of an "
                        "estimate file against ground truth", epilog=EPILOG_RPE, formatter_class=fmt)
     p.add_argument("--gt", required=True, help="ground-truth file (or EuRoC sequence folder)")
     p.add_argument("--est", required=True, help="estimated trajectory file")
-    p.add_argument("--format", choices=["euroc", "tum", "kitti"], default=None,
-                   help="format of both files (default: detect each: folder/.csv = euroc, 8 fields = tum, 12 = kitti)")
     p.add_argument("--delta", type=float, default=1, help="spacing of the pose pairs (default 1)")
     p.add_argument("--delta-unit", choices=["frames", "m"], default="frames",
                    help="unit of --delta: frames (poses) or metres of ground-truth path")
@@ -159,8 +162,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sim3 first fixes a scale-free estimate's scale; none and se3 give the same RPE")
     p.add_argument("--all-pairs", action="store_true",
                    help="every pose as a start (evo's --all_pairs) instead of consecutive, non-overlapping pairs")
-    p.add_argument("--max-diff-s", type=float, default=0.01, help="max timestamp difference when pairing poses (s)")
-    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    _add_trajectory_file_options(p)
     _add_common(p, out=False, seed=False)
 
     p = sub.add_parser("plot", help="ATE plots, trajectory overlay, training curves, attention overlays",

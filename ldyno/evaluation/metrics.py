@@ -225,6 +225,12 @@ def rpe(traj_ref: TrajLike, traj_est: TrajLike, delta: float = 1, delta_unit: st
     units = {"frames": metrics.Unit.frames, "m": metrics.Unit.meters}
     if delta_unit not in units:
         raise InputError(f"unknown RPE delta unit '{delta_unit}' (frames or m)")
+    if not delta > 0:
+        raise InputError(f"RPE delta must be > 0, got {delta}")
+    if delta_unit == "frames":
+        if float(delta) != int(delta):
+            raise InputError(f"RPE delta in frames must be a whole number, got {delta}")
+        delta = int(delta)
     if align not in ALIGNMENTS:
         raise InputError(f"unknown alignment '{align}' (one of {', '.join(ALIGNMENTS)})")
     ref_t, est_t = paired(traj_ref, traj_est, max_diff_s, MIN_POSES_TO_ALIGN if align == "sim3" else 2)
@@ -266,14 +272,9 @@ def rpe_files(gt_path, est_path, fmt: str | None = None, delta: float = 1, delta
               align: str = "none", max_diff_s: float = 0.01, all_pairs: bool = False) -> dict:
     """RPE statistics of two trajectory files (the ``rpe`` subcommand); ``fmt`` None = detect each."""
     from ldyno.evaluation.trajectories import read_trajectory
-    if not delta > 0:
-        raise InputError(f"RPE delta must be > 0, got {delta}")
-    if delta_unit == "frames" and float(delta) != int(delta):
-        raise InputError(f"RPE delta in frames must be a whole number, got {delta}")
     ref = read_trajectory(gt_path, fmt)
     est = read_trajectory(est_path, fmt)
-    d = int(delta) if delta_unit == "frames" else float(delta)
-    return rpe(ref, est, delta=d, delta_unit=delta_unit, align=align, max_diff_s=max_diff_s,
+    return rpe(ref, est, delta=delta, delta_unit=delta_unit, align=align, max_diff_s=max_diff_s,
                all_pairs=all_pairs).stats()
 
 
@@ -287,12 +288,17 @@ def format_rpe(stats: dict) -> str:
              f"{stats['n']} pairs"]
     for key, name in (("trans_m", "translation (m)"), ("rot_deg", "rotation (deg)")):
         lines.append(f"  {name}")
-        lines += [f"    {k:<7s}{stats[key][k]:.6f}" for k in ("rmse", "mean", "median", "std", "min", "max")]
+        lines += _stat_lines(stats[key], "    ")
     return "\n".join(lines)
+
+
+def _stat_lines(stats: dict, indent: str) -> list[str]:
+    """One line per printed statistic of an evo statistics dict."""
+    return [f"{indent}{k:<7s}{stats[k]:.6f}" for k in ("rmse", "mean", "median", "std", "min", "max")]
 
 
 def format_ape(stats: dict) -> str:
     """Human-readable lines for :meth:`ApeResult.stats`."""
     lines = [f"APE translation (m), alignment {stats['alignment']}, {stats['n']} poses"]
-    lines += [f"  {k:<7s}{stats[k]:.6f}" for k in ("rmse", "mean", "median", "std", "min", "max")]
+    lines += _stat_lines(stats, "  ")
     return "\n".join(lines)

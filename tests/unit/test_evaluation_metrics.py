@@ -178,6 +178,10 @@ def test_rpe_in_metres_and_errors():
         rpe(Trajectory(gt, _t(n)), Trajectory(est, _t(n)), delta=100, delta_unit="frames")
     with pytest.raises(InputError, match="delta unit"):
         rpe(Trajectory(gt, _t(n)), Trajectory(est, _t(n)), delta_unit="s")
+    for bad, match in ((0, "must be > 0"), (-1.0, "must be > 0"), (2.5, "whole number")):
+        with pytest.raises(InputError, match=match):
+            rpe(Trajectory(gt, _t(n)), Trajectory(est, _t(n)), delta=bad)
+    assert rpe(Trajectory(gt, _t(n)), Trajectory(est, _t(n)), delta=2.0).delta == 2   # whole frames as an int
 
 
 def test_format_ape_lists_the_figures():
