@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import logging
 
 import pytest
 import yaml
@@ -48,10 +49,12 @@ def test_train_writes_run_and_is_seeded(seq, tmp_path):
     assert (run / "loss.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_resume_continues_exactly(seq, tmp_path):
+def test_resume_continues_exactly(seq, tmp_path, caplog):
     straight = train(_cfg(epochs=3), [seq], tmp_path / "s", progress=False, device="cpu")
     train(_cfg(epochs=1), [seq], tmp_path / "r", progress=False, device="cpu")
-    resumed = train(_cfg(epochs=3), [seq], tmp_path / "r", resume=True, progress=False, device="cpu")
+    with caplog.at_level(logging.WARNING, logger="ldyno.training.loop"):
+        resumed = train(_cfg(epochs=3), [seq], tmp_path / "r", resume=True, progress=False, device="cpu")
+    assert not [r for r in caplog.records if "was saved before" in r.getMessage()]   # the run has every key
     assert resumed.weights_sha256 == straight.weights_sha256
     assert [r["epoch"] for r in resumed.rows] == [1, 2, 3]
     assert [r["val_loss"] for r in resumed.rows] == pytest.approx([r["val_loss"] for r in straight.rows])
@@ -61,17 +64,22 @@ def test_resume_continues_exactly(seq, tmp_path):
         train(_cfg(epochs=3), [seq], tmp_path / "r", resume=True, progress=False, device="cpu")
 
 
-def test_resume_of_a_run_saved_before_a_config_key_existed(seq, tmp_path):
-    """A key added to TrainConfig later (here weight_average) takes its default for the saved run: resume works."""
+def test_resume_of_a_run_saved_before_a_config_key_existed(seq, tmp_path, caplog):
+    """A key added to TrainConfig later (here weight_average and train.augment.hflip) takes its default for the
+    saved run: resume works, and a warning names the keys and the values the later epochs use."""
     import torch
     straight = train(_cfg(epochs=2), [seq], tmp_path / "s", progress=False, device="cpu")
     train(_cfg(epochs=1), [seq], tmp_path / "r", progress=False, device="cpu")
     path = tmp_path / "r" / "checkpoint.pt"
     ckpt = load_checkpoint(path)
-    del ckpt["train_config"]["weight_average"]
+    del ckpt["train_config"]["weight_average"], ckpt["train_config"]["augment"]["hflip"]
     torch.save(ckpt, path)
-    resumed = train(_cfg(epochs=2), [seq], tmp_path / "r", resume=True, progress=False, device="cpu")
+    with caplog.at_level(logging.WARNING, logger="ldyno.training.loop"):
+        resumed = train(_cfg(epochs=2), [seq], tmp_path / "r", resume=True, progress=False, device="cpu")
     assert resumed.weights_sha256 == straight.weights_sha256
+    warned = [r.getMessage() for r in caplog.records if "was saved before train keys" in r.getMessage()]
+    assert len(warned) == 1 and "weight_average, augment.hflip existed" in warned[0]
+    assert "(weight_average=0.0, augment.hflip=0.5)" in warned[0]
 
 
 def test_resume_with_mirroring_continues_exactly(seq, tmp_path):
