@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import dataclasses
 import logging
@@ -89,9 +90,18 @@ class RunConfig:
                                            #   under the IMU-predicted rotation; well-posed on planes) | "essential"
     min_direction_parallax_px: float = 4.0 # vio: below this keyframe parallax no two-view constraint is added (its
                                            #   direction is noise and its rotation absorbs the translation)
-    zupt_parallax_px: float = 0.3          # vio: a frame is stationary when its parallax to a keyframe at least
-    zupt_min_frames: int = 5               #   zupt_min_frames old stays below zupt_parallax_px (then a zero-velocity
-                                           #   update, if the estimate is slow too; as OpenVINS's disparity test)
+    zupt_parallax_px: float = 0.3          # vio: a frame is stationary when the tracks it shares with the frame
+    zupt_min_frames: int = 5               #   zupt_min_frames before it moved less than zupt_parallax_px (median,
+                                           #   no rotation removed: a still camera neither moves nor turns), then a
+                                           #   zero-velocity update if the estimate is slow too (as OpenVINS's
+                                           #   disparity test)
+    zupt_test: str = "tracks"              # ... that test ("tracks"), or "keyframe" (sessions 14-28; the shipped
+                                           #   checkpoint's training proxies, ldyno.proxies.PROXY_VIO_OVERRIDES):
+                                           #   the parallax to a keyframe at least zupt_min_frames old (up to 30
+                                           #   back) after removing the IMU-predicted rotation, which the gyro's
+                                           #   error and the truth's 1 mrad wobble kept above 0.3 px on all but 6
+                                           #   of the V1_01 flight's 90 still frames (the real slice's hover: 9 of
+                                           #   94 stationary, 60 with "tracks"; README "Stillness from the tracks")
     pair_figures: bool = True              # the paper's frontend figures of consecutive pairs (descriptor
                                            #   matches, two-view inliers / outliers / rotation error, true outlier
                                            #   ratio from depth, homography reprojection error, keypoints on moving
@@ -145,6 +155,10 @@ class RunConfig:
             raise InputError(f"keep_ratio must be in (0, 1], got {self.keep_ratio}")
         if self.opencv_threads is not None and self.opencv_threads < 1:
             raise InputError(f"opencv_threads must be >= 1 or null, got {self.opencv_threads}")
+        if self.zupt_test not in ("tracks", "keyframe"):
+            raise InputError(f"unknown zupt_test '{self.zupt_test}' (tracks or keyframe)")
+        if self.zupt_min_frames < 1:
+            raise InputError(f"zupt_min_frames must be >= 1, got {self.zupt_min_frames}")
         if self.track_keep_ratio is not None and not 0.0 < self.track_keep_ratio <= 1.0:
             raise InputError(f"track_keep_ratio must be in (0, 1] or null, got {self.track_keep_ratio}")
         check_score_rule(self.attention_smoothing, self.attention_min_frames, self.attention_neighbour_min,
@@ -519,6 +533,8 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                   {int(k) for j, k in enumerate(idx) if measured(j)})
     frames = images.prefetch(idx, depth=depth_frames, dynamic_mask=dyn_frames, skip_undecodable=not cfg.strict)
     skipped: list[int] = []        # loop positions of frames that did not decode (skipped; the IMU bridges them)
+    recent_obs: collections.deque = collections.deque(maxlen=cfg.zupt_min_frames)   # vio: (j, tracks) of the
+                                   # last decoded frames, for the stationarity test
     prev_k = prev_j = None
 
     def detect(k: int, img, mask):
@@ -598,6 +614,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                     vio.initialize(start.t_ns, start.T_world_body, start.v_world, start.gyro_bias, start.accel_bias,
                                    **prior)
                     kf = (t, feat, j, klt_obs)
+                    obs = klt_obs
                 else:
                     tf = time.perf_counter()
                     c, kf_parallax, reason = keyframe_constraint(feat, t, (kp0, kp1, tv), j, klt_obs)
@@ -605,10 +622,16 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                                                                          tv.inlier_mask if tv is not None else None)
                     f_ms += (time.perf_counter() - tf) * 1e3   # keyframe matching is frontend work
                     t0 += time.perf_counter() - tf
-                    stationary = j - kf[2] >= cfg.zupt_min_frames and kf_parallax < cfg.zupt_parallax_px
+                    if cfg.zupt_test == "tracks":
+                        before = recent_obs[0] if recent_obs and recent_obs[0][0] == j - cfg.zupt_min_frames else None
+                        stationary = (before is not None
+                                      and still_parallax_px(before[1], obs, focal) < cfg.zupt_parallax_px)
+                    else:
+                        stationary = j - kf[2] >= cfg.zupt_min_frames and kf_parallax < cfg.zupt_parallax_px
                     vio.add_frame(t, c, stationary=stationary, tracks=obs, no_view_reason=reason)
                     if kf_parallax > cfg.keyframe_parallax_px or j - kf[2] >= cfg.keyframe_max_frames:
                         kf = (t, feat, j, klt_obs)
+                recent_obs.append((j, obs))
             elif prev_feat is not None:
                 vo_results.append(tv)
             back_ms.append((time.perf_counter() - t0) * 1e3)
@@ -726,6 +749,17 @@ class _Tracks:
             obs = TrackObservations(track_id=ids[b], xy_norm=self.undistort(feat.keypoints_px[b]))
         self.ids = ids
         return obs
+
+
+def still_parallax_px(before, now, focal_px: float) -> float:
+    """Median image motion (px at the focal length) of the tracks two frames' observations (TrackObservations)
+    share, no rotation removed; inf when they share none (or either has none)."""
+    from frontend.geometry import parallax_given_rotation
+    if before is None or now is None:
+        return float("inf")
+    _, a, b = np.intersect1d(before.track_id, now.track_id, assume_unique=True, return_indices=True)
+    par = parallax_given_rotation(before.xy_norm[a], now.xy_norm[b], np.eye(3))
+    return float("inf") if par is None else par * float(focal_px)
 
 
 START_SEARCH_S = 10.0   # init auto: how far into the sequence the still start is looked for (IMU only)

@@ -187,13 +187,18 @@ def sequence_proxies(seq: Sequence, *, window_s: float | None = None, init: str 
                     cov_body=w.cov_body, rel6_cam=rel6(w.T_cam0_cam1))
 
 
+# run defaults the proxies' VIO does not take yet: the shipped checkpoint was trained on proxies made without them,
+# and its documented command must still give its weights. A retrain that re-ships empties this.
+PROXY_VIO_OVERRIDES = {"zupt_test": "keyframe"}   # session 29's stationarity test from the tracks
+
+
 def vio_estimate_config():
     """The :class:`~ldyno.pipeline.RunConfig` of :func:`vio_estimate`: full image, ORB, VIO, init auto, no per-pair
     frontend figures (the states are all it needs; the same trajectory in about half the CPU), the rest ``run``'s
-    defaults (so a changed default changes the estimate, and with it the proxies, the labels and the weights the
-    documented training command gives; caches key on this config)."""
+    defaults but :data:`PROXY_VIO_OVERRIDES` (so a changed default changes the estimate, and with it the proxies,
+    the labels and the weights the documented training command gives; caches key on this config)."""
     from ldyno.pipeline import RunConfig
-    return RunConfig(mask="none", backend="vio", init="auto", pair_figures=False)
+    return RunConfig(mask="none", backend="vio", init="auto", pair_figures=False, **PROXY_VIO_OVERRIDES)
 
 
 def vio_estimate(seq: Sequence, progress: bool = False) -> NavStateArrays:

@@ -86,6 +86,26 @@ def test_vio_beats_imu_only_on_real_euroc(euroc_micro, tmp_path, capsys):
     assert drift["vio"] <= 0.3 * drift["imu"], drift
 
 
+def test_the_hover_of_the_real_slice_is_held_still(euroc_micro, tmp_path, capsys):
+    """On the real V1_01 slice (the hover before take-off, the camera moves < 0.5 mm per frame) a default run
+    (init auto, no ground truth read) finds most frames stationary from its tracks: 60 of 94 measured, ATE 1.8 mm
+    (holding the first true pose: 0.8 mm). Sessions 14-28's test (``zupt_test: keyframe``, the parallax to the
+    keyframe after removing the IMU-predicted rotation; still what the training proxies use) found 9: 5.5 mm."""
+    rec = {}
+    for test in ("tracks", "keyframe"):
+        cfg = tmp_path / f"{test}.yaml"
+        cfg.write_text(f"zupt_test: {test}\n")
+        out = tmp_path / test
+        rc, _, _ = _run(capsys, "run", "--dataset", "euroc", "--path", str(euroc_micro), "--mask", "none",
+                        "--config", str(cfg), "--out", str(out), "--quiet")
+        assert rc == 0
+        rec[test] = json.loads((out / "metrics.json").read_text())
+        assert rec[test]["init"] == "still" and rec[test]["frames"] == 95
+    assert rec["tracks"]["zero_velocity_updates"] >= 45, rec["tracks"]["zero_velocity_updates"]
+    assert rec["tracks"]["ate_rmse_m"] < 0.003, rec["tracks"]["ate_rmse_m"]
+    assert rec["keyframe"]["zero_velocity_updates"] <= 15 and rec["keyframe"]["ate_rmse_m"] > 0.004
+
+
 def test_run_refuses_non_empty_out_and_keeps_it(runs, synth_short, capsys):
     d = runs["none_vio"]["dir"]
     before = (d / "metrics.json").read_bytes()

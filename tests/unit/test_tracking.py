@@ -152,3 +152,26 @@ def test_no_track_starts_where_the_undistortion_stretches_pixels_past_the_limit(
                                         (2000, 2000))[1], pts[:2])              # r = 400 px: stretch 2.5, left out
     with pytest.raises(FrontendError, match="max_seed_stretch"):
         KltConfig(max_seed_stretch=0.5)
+
+
+def test_still_parallax_is_the_median_image_motion_of_shared_tracks_with_no_rotation_removed():
+    """run's stationarity test (``ldyno.pipeline.still_parallax_px``): tracks that moved 0.25 px → 0.25; the
+    tracks two frames do not share do not count; a 1 mrad turn in place moves the image by f · 1 mrad (a still
+    camera neither moves nor turns); nothing shared → inf."""
+    from backend.vio import TrackObservations
+    from ldyno.pipeline import still_parallax_px
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(-0.05, 0.05, (60, 2))                     # normalised, near the optical axis
+    before = TrackObservations(track_id=np.arange(60), xy_norm=xy)
+    moved = xy + np.array([0.15, -0.2]) / F                    # 0.25 px
+    moved[40:] += 30.0 / F                                     # tracks 40-59 jump 42 px ...
+    now = TrackObservations(track_id=np.r_[np.arange(40), np.arange(100, 120)], xy_norm=moved)   # ... as new ones
+    assert still_parallax_px(before, now, F) == pytest.approx(0.25, rel=0.01)
+    a = 1e-3                                                    # 1 mrad about the camera's y axis
+    R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    b = np.c_[xy, np.ones(len(xy))] @ R.T
+    turned = TrackObservations(track_id=np.arange(60), xy_norm=b[:, :2] / b[:, 2:])
+    assert still_parallax_px(before, turned, F) == pytest.approx(F * a, rel=0.01)
+    other = TrackObservations(track_id=np.arange(200, 260), xy_norm=xy)
+    assert still_parallax_px(before, other, F) == np.inf
+    assert still_parallax_px(None, now, F) == np.inf
