@@ -469,8 +469,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
         and this frame share: sub-pixel, and no second descriptor match per frame)."""
         ref_t, ref_feat, _, ref_obs = kf
         if obs is not None and ref_obs is not None:
-            _, a, b = np.intersect1d(ref_obs.track_id, obs.track_id, assume_unique=True, return_indices=True)
-            n0, n1, tv_e = ref_obs.xy_norm[a], obs.xy_norm[b], None
+            (n0, n1), tv_e = shared_track_points(ref_obs, obs), None
         else:
             if ref_t == prev_t:
                 kp0, kp1, tv_e = consecutive
@@ -751,14 +750,19 @@ class _Tracks:
         return obs
 
 
+def shared_track_points(before, now) -> tuple[np.ndarray, np.ndarray]:
+    """The normalised points (K,2), (K,2) of the tracks two frames' observations (TrackObservations) share."""
+    _, a, b = np.intersect1d(before.track_id, now.track_id, assume_unique=True, return_indices=True)
+    return before.xy_norm[a], now.xy_norm[b]
+
+
 def still_parallax_px(before, now, focal_px: float) -> float:
     """Median image motion (px at the focal length) of the tracks two frames' observations (TrackObservations)
     share, no rotation removed; inf when they share none (or either has none)."""
     from frontend.geometry import parallax_given_rotation
     if before is None or now is None:
         return float("inf")
-    _, a, b = np.intersect1d(before.track_id, now.track_id, assume_unique=True, return_indices=True)
-    par = parallax_given_rotation(before.xy_norm[a], now.xy_norm[b], np.eye(3))
+    par = parallax_given_rotation(*shared_track_points(before, now), np.eye(3))
     return float("inf") if par is None else par * float(focal_px)
 
 

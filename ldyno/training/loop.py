@@ -58,26 +58,15 @@ class TrainResult:
     world_size: int           # processes that trained
 
 
-def _keys_missing(full: dict, saved: dict, prefix: str = "") -> list[str]:
-    """Dotted names of the keys of ``full`` (a config as a nested dict) that ``saved`` does not have."""
+def _keys_missing(full: dict, saved: dict, prefix: str = "") -> list[tuple[str, object]]:
+    """``(dotted name, value in full)`` of the keys of ``full`` (a config as a nested dict) that ``saved`` lacks."""
     out = []
     for k, v in full.items():
         if k not in saved:
-            out.append(prefix + k)
+            out.append((prefix + k, v))
         elif isinstance(v, dict) and isinstance(saved[k], dict):
             out += _keys_missing(v, saved[k], f"{prefix}{k}.")
     return out
-
-
-def _values(config: dict, dotted: list[str]) -> list[tuple[str, object]]:
-    """``(name, value)`` of each dotted key of a nested config dict."""
-    found = []
-    for name in dotted:
-        v = config
-        for part in name.split("."):
-            v = v[part]
-        found.append((name, v))
-    return found
 
 
 def _prepare_out(out: Path, cfg: TrainConfig, resume: bool, force: bool, info: ddp.DistInfo) -> dict | None:
@@ -87,11 +76,11 @@ def _prepare_out(out: Path, cfg: TrainConfig, resume: bool, force: bool, info: d
     if resume:
         ckpt = load_checkpoint(out / CHECKPOINT)
         saved = ckpt.get("train_config") or {}
-        added = _keys_missing(to_dict(TrainConfig()), saved)
+        added = _keys_missing(to_dict(cfg), saved)
         if added:   # the epochs before the resume ran without them: say so (their values may not be the old ways)
             log.warning("%s was saved before train keys %s existed: the epochs from here on use their current "
-                        "values (%s)", out / CHECKPOINT, ", ".join(added),
-                        ", ".join(f"{k}={v}" for k, v in _values(to_dict(cfg), added)))
+                        "values (%s)", out / CHECKPOINT, ", ".join(k for k, _ in added),
+                        ", ".join(f"{k}={v}" for k, v in added))
         try:        # keys added to TrainConfig since the run was started take their defaults
             saved = to_dict(merge(TrainConfig(), saved, source=str(out / CHECKPOINT)))
         except InputError:
