@@ -95,8 +95,8 @@ class RunConfig:
                                            #   no rotation removed: a still camera neither moves nor turns), then a
                                            #   zero-velocity update if the estimate is slow too (as OpenVINS's
                                            #   disparity test)
-    zupt_test: str = "tracks"              # ... that test ("tracks"), or "keyframe" (sessions 14-28; the shipped
-                                           #   checkpoint's training proxies, ldyno.proxies.PROXY_VIO_OVERRIDES):
+    zupt_test: str = "tracks"              # ... that test ("tracks"), or "keyframe" (sessions 14-28; the training
+                                           #   proxies of the session-23 checkpoint):
                                            #   the parallax to a keyframe at least zupt_min_frames old (up to 30
                                            #   back) after removing the IMU-predicted rotation, which the gyro's
                                            #   error and the truth's 1 mrad wobble kept above 0.3 px on all but 6

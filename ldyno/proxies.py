@@ -187,9 +187,10 @@ def sequence_proxies(seq: Sequence, *, window_s: float | None = None, init: str 
                     cov_body=w.cov_body, rel6_cam=rel6(w.T_cam0_cam1))
 
 
-# run defaults the proxies' VIO does not take yet: the shipped checkpoint was trained on proxies made without them,
-# and its documented command must still give its weights. A retrain that re-ships empties this.
-PROXY_VIO_OVERRIDES = {"zupt_test": "keyframe"}   # session 29's stationarity test from the tracks
+# run defaults the proxies' VIO does not take yet: a default that changes after a checkpoint ships goes here, so the
+# checkpoint's documented command still gives its weights; a retrain that re-ships empties it. Empty: the shipped
+# (session-31) checkpoint's proxies come from run's VIO with every current default.
+PROXY_VIO_OVERRIDES: dict = {}
 
 
 def vio_estimate_config():

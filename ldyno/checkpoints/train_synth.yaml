@@ -1,10 +1,9 @@
 # ldyno-vio train --config for the shipped checkpoint (ldyno/checkpoints/README.md); keys not named are defaults.
-# Since session 25 every key below but val_neighbour_min is also TrainConfig's default: the file records the recipe
-# explicitly.
-val_neighbour_min: 0.0    # the epoch was picked without run's neighbourhood rule (added in session 28, default 0.5
-                          #   since; with it the same run's best epoch is another: checkpoint README)
+# Every key below is also TrainConfig's default (since session 31): the file records the recipe explicitly, and the
+# command without --config gives the same weights.
 objective: consistency    # the per-cell consistency BCE alone (validation: pose+consistency and pose got worse)
-lr: 2.0e-4                # at 1e-3 the validation mask metric was best after the first epoch and then got worse
+lr: 1.0e-4                # at 1e-3 the validation mask metric was best after the first epoch and then got worse; at
+                          #   2e-4 it swung from epoch to epoch (sessions 23-30); 1e-4 improved for four in a row
 lr_schedule: cosine       # from lr down to lr · lr_min_ratio (0.1) over the run's epochs
 window_stride: 4          # every training pair once per epoch (window 5): more epochs in the same CPU time
 augment:
@@ -15,8 +14,12 @@ consistency:
                           #   so moving objects rank below textureless cells (validation informedness 0.514 vs 0.482
                           #   without, same proxies; vo bench seeds 200-209, dynamic kp ratio vs random: 0.425 vs
                           #   0.480 for the session-20 checkpoint)
+  inconsistent_weight: 8.0  # an inconsistent cell's evidence counts 8x (4 before session 31: at lr 1e-4 the later
+                          #   epochs bought static recall with moving keypoints, dynamic kp ratio vs random 0.431;
+                          #   with 8, 0.361 on the same validation seeds)
   unlabelled_target: 0.25 # cells without matches rank below static textured ones (0.5: the mask kept textureless
                           #   cells; validation informedness 0.373 at 0.25 vs 0.287 at 0.5)
+val_neighbour_min: 0.5    # the epoch is picked with run's 3x3 neighbourhood rule (run's attention_neighbour_min)
 model:                    # twice the default input resolution, the same 15×24 cell grid and about the same cost
   input_width: 384
   input_height: 240

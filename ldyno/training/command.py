@@ -22,7 +22,7 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--proxy-init", choices=["vio", "estimate", "groundtruth"], default=None,
                    help="proxy start states: vio (default; the project's VIO on the full image), estimate "
                    "(IMU-only from a still start), groundtruth (an evaluation aid)")
-    p.add_argument("--lr", type=float, default=None, help="AdamW learning rate (default from config: 2e-4)")
+    p.add_argument("--lr", type=float, default=None, help="AdamW learning rate (default from config: 1e-4)")
     p.add_argument("--estimate-cache", default=None,
                    help="folder caching the VIO start states per sequence (default RUN/proxy_start_states)")
     p.add_argument("--batch-size", type=int, default=None, help="windows per step (per process)")

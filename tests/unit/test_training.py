@@ -256,9 +256,7 @@ def test_weight_average_closed_form():
 
 def test_defaults_are_the_shipped_recipe():
     """`ldyno-vio train` without --config trains the shipped checkpoint's way: the recipe file and the checkpoint's
-    stored train config both merge onto TrainConfig() without changing a key but one. That one is
-    ``val_neighbour_min``: the shipped run picked its epoch without run's neighbourhood rule (session 28 added it),
-    so the recipe file pins 0 and the checkpoint, written before the key existed, does not name it."""
+    stored train config both merge onto TrainConfig() without changing a key."""
     from pathlib import Path
 
     import yaml
@@ -266,11 +264,11 @@ def test_defaults_are_the_shipped_recipe():
     from ldyno.config import merge, to_dict
     from ldyno.model.checkpoint import load_checkpoint
     from ldyno.pipeline import SHIPPED_CHECKPOINT
+    from ldyno.proxies import PROXY_VIO_OVERRIDES
     recipe = yaml.safe_load((Path(SHIPPED_CHECKPOINT).parent / "train_synth.yaml").read_text())
-    assert recipe["val_neighbour_min"] == 0.0 and TrainConfig().val_neighbour_min == 0.5
-    selection = {"val_neighbour_min": 0.0}
-    assert to_dict(merge(TrainConfig(), recipe)) == to_dict(merge(TrainConfig(), selection))
+    assert to_dict(merge(TrainConfig(), recipe)) == to_dict(TrainConfig())
     stored = load_checkpoint(SHIPPED_CHECKPOINT)["train_config"]
-    assert "val_neighbour_min" not in stored
-    assert to_dict(merge(TrainConfig(), {**stored, **selection})) == to_dict(merge(TrainConfig(), selection))
+    assert stored == to_dict(TrainConfig())
+    assert PROXY_VIO_OVERRIDES == {}      # its proxies came from run's VIO with every current default
+    assert TrainConfig().lr == 1e-4 and TrainConfig().consistency.inconsistent_weight == 8.0   # not vacuous
     assert TrainConfig().objective == "consistency" and TrainConfig().model.input_width == 384   # not vacuous
