@@ -1,6 +1,6 @@
 # ldyno-vio train --config for the shipped checkpoint (ldyno/checkpoints/README.md); keys not named are defaults.
-# Every key below is also TrainConfig's default (since session 31): the file records the recipe explicitly, and the
-# command without --config gives the same weights.
+# Every key below is also TrainConfig's default (since the session-31 checkpoint): the file records the recipe
+# explicitly, and the command without --config gives the same weights.
 objective: consistency    # the per-cell consistency BCE alone (validation: pose+consistency and pose got worse)
 lr: 1.0e-4                # at 1e-3 the validation mask metric was best after the first epoch and then got worse; at
                           #   2e-4 it swung from epoch to epoch (sessions 23-30); 1e-4 improved for four in a row
@@ -14,9 +14,9 @@ consistency:
                           #   so moving objects rank below textureless cells (validation informedness 0.514 vs 0.482
                           #   without, same proxies; vo bench seeds 200-209, dynamic kp ratio vs random: 0.425 vs
                           #   0.480 for the session-20 checkpoint)
-  inconsistent_weight: 8.0  # an inconsistent cell's evidence counts 8x (4 before session 31: at lr 1e-4 the later
-                          #   epochs bought static recall with moving keypoints, dynamic kp ratio vs random 0.431;
-                          #   with 8, 0.361 on the same validation seeds)
+  inconsistent_weight: 8.0  # an inconsistent cell's evidence counts 8x (4 before the session-31 checkpoint; with
+                          #   4 and lr 1e-4 the later epochs bought static recall with moving keypoints, dynamic kp
+                          #   ratio vs random 0.431; with 8, 0.361 on the same validation seeds)
   unlabelled_target: 0.25 # cells without matches rank below static textured ones (0.5: the mask kept textureless
                           #   cells; validation informedness 0.373 at 0.25 vs 0.287 at 0.5)
 val_neighbour_min: 0.5    # the epoch is picked with run's 3x3 neighbourhood rule (run's attention_neighbour_min)

@@ -43,8 +43,8 @@ class ConsistencyConfig:
                                       #   textureless cells (validation informedness 0.514 vs 0.482; checkpoint README)
     inconsistent_weight: float = 8.0  # BCE weight of a fully inconsistent cell (linear in 1 − target from 1):
                                       # moving objects look consistent in some pairs, so their evidence counts more
-                                      # (8 since session 31: at 4 and lr 1e-4 the later epochs bought static
-                                      # recall with moving keypoints; checkpoint README)
+                                      # (8 since the session-31 checkpoint: at 4 and lr 1e-4 the later epochs
+                                      # bought static recall with moving keypoints; checkpoint README)
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,7 @@ class TrainConfig:
                                   #   once per epoch with window 5; more epochs in the same CPU time)
     batch_size: int = 8           # windows per optimiser step (per process under DDP)
     lr: float = 1e-4              # AdamW learning rate (at 1e-3 the validation mask metric peaked after epoch 1,
-                                  #   at 2e-4 it swung from epoch to epoch; 1e-4 since session 31)
+                                  #   at 2e-4 it swung from epoch to epoch; 1e-4 since the session-31 checkpoint)
     lr_schedule: Literal["constant", "cosine"] = "cosine"  # per epoch: constant, or cosine from lr (epoch 1)
                                   #   down to lr · lr_min_ratio (last epoch); a --resume to more epochs re-plans it
     lr_min_ratio: float = 0.1     # the cosine schedule's final fraction of lr
