@@ -1,6 +1,6 @@
 # ldyno-vio train --config for the shipped checkpoint (ldyno/checkpoints/README.md); keys not named are defaults.
 # Every key below is also TrainConfig's default (since the session-31 checkpoint): the file records the recipe
-# explicitly, and the command without --config gives the same weights.
+# explicitly, and the command without --config runs with the same config, key for key (tests/unit/test_training.py).
 objective: consistency    # the per-cell consistency BCE alone (validation: pose+consistency and pose got worse)
 lr: 1.0e-4                # at 1e-3 the validation mask metric was best after the first epoch and then got worse; at
                           #   2e-4 it swung from epoch to epoch (sessions 23-30); 1e-4 improved for four in a row
