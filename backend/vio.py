@@ -199,6 +199,7 @@ class TrackObservations:
 
     track_id: np.ndarray               # (M,) int64 track ids (a track = one scene point followed across frames)
     xy_norm: np.ndarray                # (M,2) observations in the frame being added
+    sigma_scale: np.ndarray | None = None  # (M,) factor on VioConfig.pixel_sigma_px per observation (None: all 1)
 
 
 class VioSmoother:
@@ -209,10 +210,9 @@ class VioSmoother:
         self.config = config
         self._focal_px = float(focal_px)     # converts pixel sigmas/gates into normalised coordinates
         self._Kn = gtsam.Cal3_S2(1.0, 1.0, 0.0, 0.0, 0.0)
-        self._pix_noise = gtsam.noiseModel.Robust.Create(
-            gtsam.noiseModel.mEstimator.Huber.Create(config.landmark_huber_k),
-            gtsam.noiseModel.Isotropic.Sigma(2, config.pixel_sigma_px / self._focal_px))
-        self._tracks: dict[int, list] = {}    # track id → [(state number, xy_norm (2,))] not yet in the graph
+        self._pix_noises: dict[float, gtsam.noiseModel.Base] = {}   # sigma scale → robust reprojection noise
+        self._tracks: dict[int, list] = {}    # track id → [(state number, xy_norm (2,), sigma scale)] not yet in the
+                                              #   graph
         self._lm: dict[int, tuple] = {}       # track id → (landmark number, time (s) it was last observed,
                                               #   observations in the graph)
         self._n_lm = 0
@@ -483,6 +483,16 @@ class VioSmoother:
         E = gtsam.EssentialMatrix(gtsam.Rot3(R), gtsam.Unit3(d))
         return gtsam.EssentialMatrixConstraint(C(ref), C(k), E, model)
 
+    def _pix_noise(self, scale: float) -> gtsam.noiseModel.Base:
+        """The Huber-robust reprojection noise at ``scale`` × ``pixel_sigma_px`` (built once per scale)."""
+        model = self._pix_noises.get(scale)
+        if model is None:
+            cfg = self.config
+            model = self._pix_noises[scale] = gtsam.noiseModel.Robust.Create(
+                gtsam.noiseModel.mEstimator.Huber.Create(cfg.landmark_huber_k),
+                gtsam.noiseModel.Isotropic.Sigma(2, scale * cfg.pixel_sigma_px / self._focal_px))
+        return model
+
     def _landmark_factors(self, k: int, cam_k: gtsam.Pose3, obs: TrackObservations, ts: float,
                           graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, stamps: dict) -> int:
         """Add this frame's reprojection factors (observations of live landmarks, and new landmarks triangulated
@@ -497,6 +507,8 @@ class VioSmoother:
         live = set()
         tids = np.asarray(obs.track_id).tolist()
         xys = np.asarray(obs.xy_norm, float).reshape(-1, 2)
+        scales = ([1.0] * len(tids) if obs.sigma_scale is None
+                  else np.asarray(obs.sigma_scale, float).reshape(-1).tolist())
         on_lm = []                             # observations of live landmarks (index into tids)
         for j, tid in enumerate(tids):
             live.add(tid)
@@ -519,20 +531,20 @@ class VioSmoother:
             keep = {j for j, ok in zip(on_lm, (pc[:, 2] > 0) & ~(err > gate)) if ok}
         on_lm = set(on_lm)
         for j, tid in enumerate(tids):
-            xy = xys[j]
+            xy, sc = xys[j], scales[j]
             if j in on_lm:
                 if j not in keep:
                     del self._lm[tid]          # lost: a new landmark may start from here
-                    self._tracks[tid] = [(k, xy)]
+                    self._tracks[tid] = [(k, xy, sc)]
                     continue
                 lm, _, n_obs = self._lm[tid]
-                graph.add(gtsam.GenericProjectionFactorCal3_S2(xy, self._pix_noise, C(k), L(lm), self._Kn))
+                graph.add(gtsam.GenericProjectionFactorCal3_S2(xy, self._pix_noise(sc), C(k), L(lm), self._Kn))
                 self._lm[tid] = (lm, ts, n_obs + 1)
                 stamps[L(lm)] = ts
                 added += 1
                 continue
             tr = [o for o in self._tracks.get(tid, []) if o[0] >= self._oldest]   # states still in the window
-            tr.append((k, xy))
+            tr.append((k, xy, sc))
             self._tracks[tid] = tr[-cfg.landmark_max_obs:]   # a new landmark starts from its latest observations
         # new landmarks from the longest tracks with enough observations (capped)
         cand = sorted((t for t, tr in self._tracks.items() if t in live and len(tr) >= cfg.landmark_min_obs),
@@ -549,11 +561,11 @@ class VioSmoother:
             chunk, cand = cand[:need], cand[need:]
             trs = [self._tracks[tid] for tid in chunk]
             for tr in trs:
-                for i, _ in tr:
+                for i, _, _ in tr:
                     if i not in mats:
                         mats[i] = (cams[i] if i in cams else self._smoother.calculateEstimatePose3(C(i))).matrix()
-            points = self._triangulate_many([np.array([mats[i] for i, _ in tr]) for tr in trs],
-                                            [np.array([o for _, o in tr], dtype=np.float64) for tr in trs])
+            points = self._triangulate_many([np.array([mats[o[0]] for o in tr]) for tr in trs],
+                                            [np.array([o[1] for o in tr], dtype=np.float64) for tr in trs])
             for tid, tr, p in zip(chunk, trs, points):
                 if p is None:
                     continue
@@ -561,8 +573,8 @@ class VioSmoother:
                 self._n_lm += 1
                 values.insert(L(lm), p)
                 stamps[L(lm)] = ts
-                for i, o in tr:
-                    graph.add(gtsam.GenericProjectionFactorCal3_S2(o, self._pix_noise, C(i), L(lm), self._Kn))
+                for i, o, sc in tr:
+                    graph.add(gtsam.GenericProjectionFactorCal3_S2(o, self._pix_noise(sc), C(i), L(lm), self._Kn))
                 self._lm[tid] = (lm, ts, len(tr))
                 del self._tracks[tid]
                 self.landmarks_created += 1

@@ -53,9 +53,16 @@ class RunConfig:
     detector: str = "orb"                  # orb | sift | fast | kaze | akaze | brisk | superpoint | xfeat
     mask: str = "learned"                  # learned | none | random | oracle
     keep_ratio: float = 0.51               # fraction of the image area the mask keeps (learned, random)
-    track_keep_ratio: Optional[float] = None  # vio: fraction of the area where KLT landmark tracks may start
-                                           #   (learned: the top-scored cells, random: the same held draw at this
-                                           #   area; oracle/none: their mask); None = keep_ratio
+    track_keep_ratio: Optional[float] = 0.3   # vio: fraction of the image area where new KLT landmark tracks may
+                                           #   start (learned: the top-scored cells, random: the same held draw at
+                                           #   this area, nested in its keep cells; oracle/none: their mask); None =
+                                           #   keep_ratio. An area, not a share of keep_ratio. Chosen on validation
+                                           #   replays 200-204 (session 33, README "Track rules"): ATE median 0.077
+                                           #   (None) → 0.074 (0.4) → 0.071 m (0.3, better on all five); 0.75 and 1
+                                           #   were worse
+    track_outside_sigma_scale: Optional[float] = None  # vio: a landmark observation outside its frame's keep mask
+                                           #   gets pixel_sigma_px × this (the mask as a factor weight instead of
+                                           #   a filter; with track_keep_ratio 1 tracks start anywhere); None = off
     backend: str = "vio"                   # vio (visual-inertial) | vo (two-view chain) | imu (IMU only)
     scale: str = "groundtruth"             # vo only: translation scale from ground truth, or "none" (Sim(3) eval)
     init: str = "auto"                     # first state: auto (the robot's own sensors: a still start found in the
@@ -159,6 +166,8 @@ class RunConfig:
             raise InputError(f"unknown zupt_test '{self.zupt_test}' (tracks or keyframe)")
         if self.zupt_min_frames < 1:
             raise InputError(f"zupt_min_frames must be >= 1, got {self.zupt_min_frames}")
+        if self.track_outside_sigma_scale is not None and not self.track_outside_sigma_scale >= 1.0:
+            raise InputError(f"track_outside_sigma_scale must be >= 1 or null, got {self.track_outside_sigma_scale}")
         if self.track_keep_ratio is not None and not 0.0 < self.track_keep_ratio <= 1.0:
             raise InputError(f"track_keep_ratio must be in (0, 1] or null, got {self.track_keep_ratio}")
         check_score_rule(self.attention_smoothing, self.attention_min_frames, self.attention_neighbour_min,
@@ -339,7 +348,7 @@ class _MaskMaker:
             feat = detect(k, img, mask)
             det_ms = (time.perf_counter() - t0) * 1e3
             return mask, scores, cells, a_ms, feat, det_ms, (None if track is None else
-                                                             track(img, feat, self.track_mask(mask, scores)))
+                                                             track(img, feat, self.track_mask(mask, scores), mask))
 
         oracle = self.cfg.mask == "oracle"
 
@@ -456,11 +465,17 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
     tracker = None if use_klt else _Tracks(cam.undistort_points)   # "matches": tracks from the two-view inliers
     klt_tracker = KltTracker(cfg.klt, cam.undistort_points, focal) if use_klt else None   # "klt" (default)
 
-    def klt_step(img, feat, mask):
-        """This frame's KLT track observations (TrackObservations); runs in the mask/detection thread."""
+    def klt_step(img, feat, seed_mask, keep_mask):
+        """This frame's KLT track observations (TrackObservations): new tracks start in ``seed_mask``, and with
+        ``track_outside_sigma_scale`` set, an observation outside ``keep_mask`` gets that sigma scale; runs in the
+        mask/detection thread."""
         order = np.argsort(-feat.scores, kind="stable")          # new tracks start at the strongest keypoints
-        ids, pts = klt_tracker.step(img, feat.keypoints_px[order], mask)
-        return TrackObservations(track_id=ids, xy_norm=cam.undistort_points(pts) if len(pts) else pts)
+        ids, pts = klt_tracker.step(img, feat.keypoints_px[order], seed_mask)
+        scale = None
+        if cfg.track_outside_sigma_scale is not None and keep_mask is not None:
+            scale = np.where(detectors.in_mask(pts, keep_mask), 1.0, cfg.track_outside_sigma_scale)
+        return TrackObservations(track_id=ids, xy_norm=cam.undistort_points(pts) if len(pts) else pts,
+                                 sigma_scale=scale)
 
     def keyframe_constraint(feat, t: int, consecutive, j: int, obs):
         """The smoother's two-view constraint keyframe → frame at ``t`` (None when unusable) and the parallax (px)

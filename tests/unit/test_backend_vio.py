@@ -6,7 +6,7 @@ import pytest
 from backend.errors import BackendError
 from backend.imu import ImuNoiseDensities
 from backend.scenario import ConstantTwist, so3_exp
-from backend.vio import TwoViewConstraint, VioConfig, VioSmoother
+from backend.vio import TrackObservations, TwoViewConstraint, VioConfig, VioSmoother
 
 NOISE = ImuNoiseDensities(1.6968e-04, 1.9393e-05, 2.0e-3, 3.0e-3)
 T_BC = np.eye(4)
@@ -107,6 +107,54 @@ def test_imu_noise_and_walk_scales_multiply_the_data_densities():
     assert n.accel_random_walk == pytest.approx(0.5 * NOISE.accel_random_walk, rel=1e-12)
     with pytest.raises(BackendError, match="window_prior"):
         VioConfig(window_prior="full")
+
+
+def _landmark_flight(mode: str, speed_m_s: float = 0.05, seconds: float = 3.0) -> tuple[float, dict]:
+    """Position RMSE (m) of landmarks-only VIO (no two-view factor; the IMU's white noise weighed 30× its density, so
+    the tracks carry the motion) on the constant-twist flight. 150 static points 5–9 m around the start, and (mode
+    "equal" / "weighted") 60 points 3–4 m away that rise at ``speed_m_s``: a slow moving object whose tracks pass the
+    triangulation checks. Observations: true projections + 0.5 px noise, 450 px focal length. "weighted": the moving
+    points' observations get sigma scale 10. Also returns how many reprojection factors took each sigma scale."""
+    scene, s, cam = _setup(seconds, VioConfig(gyro_noise_scale=30.0, accel_noise_scale=30.0))
+    rng = np.random.default_rng(0)
+    ang, r = rng.uniform(-1.5, 2.5, 150), rng.uniform(5, 9, 150)
+    static = np.c_[r * np.cos(ang), r * np.sin(ang), rng.uniform(-1.5, 1.5, 150)]
+    ang, r = rng.uniform(-0.5, 1.5, 60), rng.uniform(3, 4, 60)
+    moving = np.c_[r * np.cos(ang), r * np.sin(ang), rng.uniform(-1, 1, 60)]
+    noise = np.random.default_rng(1)
+    scales: dict = {}
+    make = s._pix_noise
+
+    def counted(scale):
+        scales[scale] = scales.get(scale, 0) + 1
+        return make(scale)
+
+    s._pix_noise = counted
+    for k in range(1, len(cam)):
+        t = cam[k] * 1e-9
+        T_wc = scene.pose(t) @ T_BC
+        P = static if mode == "static" else np.vstack([static, moving + [0.0, 0.0, speed_m_s * t]])
+        ids = np.r_[np.arange(150), 1000 + np.arange(len(P) - 150)]
+        pc = (P - T_wc[:3, 3]) @ T_wc[:3, :3]
+        ok = (pc[:, 2] > 0.5) & (np.abs(pc[:, 0] / pc[:, 2]) < 0.8) & (np.abs(pc[:, 1] / pc[:, 2]) < 0.6)
+        xy = pc[ok, :2] / pc[ok, 2:] + noise.normal(0, 0.5 / 450, (ok.sum(), 2))
+        scale = np.where(ids[ok] >= 1000, 10.0, 1.0) if mode == "weighted" else None
+        s.add_frame(int(cam[k]), None, tracks=TrackObservations(ids[ok], xy, sigma_scale=scale))
+    est = s.estimate()
+    truth = np.array([scene.pose(t * 1e-9)[:3, 3] for t in est.t_ns])
+    return float(np.sqrt(np.mean(np.sum((est.T_world_body[:, :3, 3] - truth) ** 2, axis=1)))), scales
+
+
+def test_observations_with_a_larger_sigma_scale_weigh_less():
+    """The mask as a factor weight (RunConfig.track_outside_sigma_scale): a slowly rising object's tracks pull the
+    equal-weight estimate off (measured 0.135 m RMSE, against 0.008 m with the static points alone); with sigma
+    scale 10 on its observations (as outside a keep mask) 0.029 m."""
+    static, _ = _landmark_flight("static")
+    equal, eq_scales = _landmark_flight("equal")
+    weighted, w_scales = _landmark_flight("weighted")
+    assert static < 0.015 and equal > 0.1, (static, equal)
+    assert weighted < 0.3 * equal and weighted < 0.05, (weighted, equal)
+    assert set(eq_scales) == {1.0} and w_scales.get(10.0, 0) > 300     # the moving points' factors took scale 10
 
 
 def test_batched_triangulation_recovers_known_points_and_rejects_bad_ones():

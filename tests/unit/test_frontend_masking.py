@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from frontend.errors import FrontendError
-from frontend.masking import (block_mask, cell_edges, full_mask, kept_ratio, oracle_mask, random_block_mask,
+from frontend.masking import (block_mask, cell_edges, cells_to_mask, full_mask, kept_ratio, oracle_mask, random_block_mask,
                               select_cells)
 
 HW = (480, 752)
@@ -72,7 +72,7 @@ def test_the_random_controls_track_mask_is_the_same_held_draw_at_the_tracks_area
     tracks = m.track_mask(keep, None)
     assert abs(keep.mean() - 0.51) < 0.03 and abs(tracks.mean() - 0.75) < 0.03
     assert np.all(tracks[keep])                                      # nested: the keep cells are track cells
-    same = _MaskMaker(RunConfig(mask="random", keep_ratio=0.51, seed=3), None, hw)
+    same = _MaskMaker(RunConfig(mask="random", keep_ratio=0.51, track_keep_ratio=None, seed=3), None, hw)
     assert same.track_mask(keep, None) is keep                       # unset: the keep mask itself
 
 
@@ -94,3 +94,35 @@ def test_the_runs_learned_mask_ranks_cells_with_its_neighbourhood_rule():
             np.testing.assert_allclose(scores, expect / expect.sum(), rtol=1e-12)
             np.testing.assert_array_equal(cells, select_cells(scores, 0.51, hw))
     assert RunConfig().attention_neighbour_min == 0.5
+
+
+def test_track_settings_out_of_range_are_input_errors():
+    from ldyno.errors import InputError
+    from ldyno.pipeline import RunConfig
+    with pytest.raises(InputError, match="track_outside_sigma_scale must be >= 1"):
+        RunConfig(track_outside_sigma_scale=0.5).validate()
+    with pytest.raises(InputError, match="track_keep_ratio must be in"):
+        RunConfig(track_keep_ratio=0.0).validate()
+    assert RunConfig(track_keep_ratio=1.0, track_outside_sigma_scale=3.0).validate().track_outside_sigma_scale == 3.0
+
+
+def test_new_tracks_start_on_the_top_cells_inside_the_keep_mask_by_default():
+    """RunConfig's default track_keep_ratio (0.3) under keep 0.51: the learned mask's tracks start on its top-scored
+    cells (nested in the kept ones), the random control's on its held draw at that area; the full image has no track
+    mask, so the full-image VIO (and the training proxies made from it) does not change."""
+    from ldyno.pipeline import RunConfig, _MaskMaker
+    rng = np.random.default_rng(5)
+    hw = (480, 752)
+    frames = [rng.integers(0, 256, hw, dtype=np.uint8) for _ in range(2)]
+    learned = _MaskMaker(RunConfig(mask="learned", threads=1), None, hw)
+    for k, f in enumerate(frames):
+        keep, scores, cells, _ = learned(k, f)
+        tracks = learned.track_mask(keep, scores)
+        assert abs(keep.mean() - 0.51) < 0.03 and abs(tracks.mean() - 0.3) < 0.03
+        assert not np.any(tracks & ~keep)
+        np.testing.assert_array_equal(tracks, cells_to_mask(select_cells(scores, 0.3, hw), hw))
+    rand = _MaskMaker(RunConfig(mask="random", seed=2), None, hw)
+    keep, _, _, _ = rand(0, frames[0])
+    tracks = rand.track_mask(keep, None)
+    assert abs(tracks.mean() - 0.3) < 0.03 and not np.any(tracks & ~keep)
+    assert _MaskMaker(RunConfig(mask="none"), None, hw).track_mask(None, None) is None
