@@ -53,13 +53,12 @@ class RunConfig:
     detector: str = "orb"                  # orb | sift | fast | kaze | akaze | brisk | superpoint | xfeat
     mask: str = "learned"                  # learned | none | random | oracle
     keep_ratio: float = 0.51               # fraction of the image area the mask keeps (learned, random)
-    track_keep_ratio: Optional[float] = 0.3   # vio: fraction of the image area where new KLT landmark tracks may
+    track_keep_ratio: Optional[float] = 0.2   # vio: fraction of the image area where new KLT landmark tracks may
                                            #   start (learned: the top-scored cells, random: the same held draw at
                                            #   this area, nested in its keep cells; oracle/none: their mask); None =
                                            #   keep_ratio. An area, not a share of keep_ratio. Chosen on validation
                                            #   replays 200-204 (session 33, README "Track rules"): ATE median 0.077
-                                           #   (None) → 0.074 (0.4) → 0.071 m (0.3, better on all five); 0.75 and 1
-                                           #   were worse
+                                           #   (None) → 0.074 (0.4) → 0.071 (0.3) → 0.066 m (0.2); 0.75 and 1 worse
     track_outside_sigma_scale: Optional[float] = None  # vio: a landmark observation outside its frame's keep mask
                                            #   gets pixel_sigma_px × this (the mask as a factor weight instead of
                                            #   a filter; with track_keep_ratio 1 tracks start anywhere); None = off

@@ -107,7 +107,7 @@ def test_track_settings_out_of_range_are_input_errors():
 
 
 def test_new_tracks_start_on_the_top_cells_inside_the_keep_mask_by_default():
-    """RunConfig's default track_keep_ratio (0.3) under keep 0.51: the learned mask's tracks start on its top-scored
+    """RunConfig's default track_keep_ratio (0.2) under keep 0.51: the learned mask's tracks start on its top-scored
     cells (nested in the kept ones), the random control's on its held draw at that area; the full image has no track
     mask, so the full-image VIO (and the training proxies made from it) does not change."""
     from ldyno.pipeline import RunConfig, _MaskMaker
@@ -118,11 +118,11 @@ def test_new_tracks_start_on_the_top_cells_inside_the_keep_mask_by_default():
     for k, f in enumerate(frames):
         keep, scores, cells, _ = learned(k, f)
         tracks = learned.track_mask(keep, scores)
-        assert abs(keep.mean() - 0.51) < 0.03 and abs(tracks.mean() - 0.3) < 0.03
+        assert abs(keep.mean() - 0.51) < 0.03 and abs(tracks.mean() - 0.2) < 0.03
         assert not np.any(tracks & ~keep)
-        np.testing.assert_array_equal(tracks, cells_to_mask(select_cells(scores, 0.3, hw), hw))
+        np.testing.assert_array_equal(tracks, cells_to_mask(select_cells(scores, 0.2, hw), hw))
     rand = _MaskMaker(RunConfig(mask="random", seed=2), None, hw)
     keep, _, _, _ = rand(0, frames[0])
     tracks = rand.track_mask(keep, None)
-    assert abs(tracks.mean() - 0.3) < 0.03 and not np.any(tracks & ~keep)
+    assert abs(tracks.mean() - 0.2) < 0.03 and not np.any(tracks & ~keep)
     assert _MaskMaker(RunConfig(mask="none"), None, hw).track_mask(None, None) is None
