@@ -564,8 +564,8 @@ class VioSmoother:
                 for i, _, _ in tr:
                     if i not in mats:
                         mats[i] = (cams[i] if i in cams else self._smoother.calculateEstimatePose3(C(i))).matrix()
-            points = self._triangulate_many([np.array([mats[o[0]] for o in tr]) for tr in trs],
-                                            [np.array([o[1] for o in tr], dtype=np.float64) for tr in trs])
+            points = self._triangulate_many([np.array([mats[i] for i, _, _ in tr]) for tr in trs],
+                                            [np.array([o for _, o, _ in tr], dtype=np.float64) for tr in trs])
             for tid, tr, p in zip(chunk, trs, points):
                 if p is None:
                     continue

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from frontend.errors import FrontendError
-from frontend.masking import (block_mask, cell_edges, cells_to_mask, full_mask, kept_ratio, oracle_mask, random_block_mask,
-                              select_cells)
+from frontend.masking import (block_mask, cell_edges, cells_to_mask, full_mask, kept_ratio, oracle_mask,
+                              random_block_mask, select_cells)
 
 HW = (480, 752)
 
