@@ -80,7 +80,9 @@ class VioConfig:
     window_s: float = 8.0                 # windowed: length of one iSAM2 window, seconds
     window_prior: str = "diagonal"        # windowed: what a new window starts from: "joint" (the old window
                                           #   marginalised onto the newest state and live landmarks, correlations
-                                          #   kept) | "diagonal" (each variable's marginal covariance on its own)
+                                          #   kept) | "diagonal" (each variable's marginal covariance on its own).
+                                          #   Validation replays 200-204, learned mask (session 34): joint
+                                          #   0.068/0.070/0.048/0.065/0.077 vs diagonal 0.066/0.067/0.066/0.064/0.080
     factorization: str = "CHOLESKY"       # iSAM2 factorisation: "CHOLESKY" (half the time of QR per frame on the
                                           #   validation replay, same trajectory, no reset there) or "QR" (more
                                           #   robust on near-singular systems; a failure restarts the window)

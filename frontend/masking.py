@@ -5,6 +5,8 @@
   divide the image: cell edges are ``round(linspace(0, H, M+1))`` × ``round(linspace(0, W, N+1))``).
   Ties are broken by cell index (row-major), so equal scores give the same mask every time.
 * :func:`random_block_mask` — the same with seeded random scores (the control at the same keep ratio).
+* :func:`select_cells_spread` — the top cells per block of the grid (each block its share of the area), so a
+  selection covers the whole image (``RunConfig.track_spread_regions``; an option, not the default).
 * :func:`oracle_mask` — everything except a slightly dilated ``dynamic_mask``.
 * :func:`full_mask` — the whole image (mask ``none``).
 
@@ -90,6 +92,52 @@ def select_cells(scores: np.ndarray, keep_ratio: float, image_hw: tuple[int, int
     return keep.reshape(s.shape)
 
 
+def _top_by_area(s: np.ndarray, area: np.ndarray, idx: np.ndarray, target: float) -> np.ndarray:
+    """The cells ``idx`` (flat) in descending score (ties by index), cut at the count whose summed area is closest
+    to ``target`` (none when even one cell is further from it than none)."""
+    if idx.size == 0 or target <= 0:
+        return idx[:0]
+    idx = idx[np.lexsort((idx, -s[idx]))]
+    cum = np.concatenate([[0.0], np.cumsum(area[idx])])
+    return idx[: int(np.argmin(np.abs(cum - target)))]
+
+
+def select_cells_spread(scores: np.ndarray, keep_ratio: float, image_hw: tuple[int, int], regions: int,
+                        allowed: np.ndarray | None = None) -> np.ndarray:
+    """Bool (M,N): ``keep_ratio`` of the image area in top-scored cells, spread over the image: the grid is cut into
+    ``regions`` × ``regions`` blocks of cells and each block takes its own share (``keep_ratio`` of its area) from
+    its highest-scoring ``allowed`` cells; the area a block cannot fill (too few allowed cells) goes to the
+    highest-scoring allowed cells left anywhere. ``allowed``: bool (M,N), None = every cell. ``regions`` 1 is
+    :func:`select_cells` restricted to ``allowed``."""
+    s = np.asarray(scores, dtype=np.float64)
+    if s.ndim != 2 or s.size == 0 or not np.all(np.isfinite(s)):
+        raise FrontendError(f"attention scores must be a finite, non-empty M×N grid, got shape {s.shape}")
+    r = _check_keep_ratio(keep_ratio)
+    M, N = s.shape
+    if not 1 <= int(regions) <= min(M, N):
+        raise FrontendError(f"regions must be in [1, {min(M, N)}] for a {M}x{N} grid, got {regions}")
+    ok = np.ones(s.size, bool) if allowed is None else np.asarray(allowed, bool).ravel()
+    if ok.size != s.size:
+        raise FrontendError(f"allowed cells {np.shape(allowed)} do not match the {M}x{N} grid")
+    ys, xs = cell_edges(s.shape, image_hw)
+    area = np.outer(np.diff(ys), np.diff(xs)).ravel().astype(np.float64)
+    flat = s.ravel()
+    rows = np.arange(s.size) // N
+    cols = np.arange(s.size) % N
+    rb = np.round(np.linspace(0, M, int(regions) + 1)).astype(int)
+    cb = np.round(np.linspace(0, N, int(regions) + 1)).astype(int)
+    keep = np.zeros(s.size, bool)
+    for i in range(int(regions)):
+        for j in range(int(regions)):
+            block = (rows >= rb[i]) & (rows < rb[i + 1]) & (cols >= cb[j]) & (cols < cb[j + 1])
+            keep[_top_by_area(flat, area, np.flatnonzero(block & ok), r * area[block].sum())] = True
+    rest = r * area.sum() - area[keep].sum()
+    keep[_top_by_area(flat, area, np.flatnonzero(ok & ~keep), rest)] = True
+    if not keep.any():
+        raise FrontendError("the spread selection keeps no cell (no allowed cell)")
+    return keep.reshape(s.shape)
+
+
 def cells_to_mask(cells: np.ndarray, image_hw: tuple[int, int]) -> np.ndarray:
     """Upsample a bool (M,N) cell selection to a bool H×W pixel mask (linspace cell edges)."""
     c = np.asarray(cells, dtype=bool)
@@ -103,10 +151,15 @@ def block_mask(scores: np.ndarray, keep_ratio: float, image_hw: tuple[int, int])
     return check_mask(cells_to_mask(select_cells(scores, keep_ratio, image_hw), image_hw))
 
 
+def random_scores(grid_mn: tuple[int, int], seed: int) -> np.ndarray:
+    """(M,N) seeded random cell scores in (0, 1]: what :func:`random_cells` ranks."""
+    rng = np.random.default_rng(int(seed))
+    return rng.random(tuple(int(v) for v in grid_mn)) + 1e-12
+
+
 def random_cells(grid_mn: tuple[int, int], keep_ratio: float, image_hw: tuple[int, int], seed: int) -> np.ndarray:
     """Bool (M,N): seeded random cells at the same keep ratio as :func:`select_cells`."""
-    rng = np.random.default_rng(int(seed))
-    return select_cells(rng.random(tuple(int(v) for v in grid_mn)) + 1e-12, keep_ratio, image_hw)
+    return select_cells(random_scores(grid_mn, seed), keep_ratio, image_hw)
 
 
 def random_block_mask(grid_mn: tuple[int, int], keep_ratio: float, image_hw: tuple[int, int],

@@ -63,7 +63,8 @@ class KltConfig:
                                      #   Validation replays 200-204, ATE m: corners 0.086/0.088/0.066/0.086/0.089
                                      #   vs keypoints 0.095/0.093/0.084/0.114/0.106 with the learned mask;
                                      #   keypoints 0.116/0.091/0.074 vs corners 0.127/0.089/0.082 on the full image
-                                     #   (200-202)
+                                     #   (200-202); on the top 20 % of the learned cells (session 34) keypoints
+                                     #   0.083/0.066/0.066/0.089/0.077 vs corners 0.066/0.067/0.066/0.064/0.080
 
     max_seed_stretch: float = 2.0    # new tracks start only where the undistortion maps one pixel to at most this
                                      #   many pixels at the focal length (largest singular value of its Jacobian × f):

@@ -58,7 +58,14 @@ class RunConfig:
                                            #   this area, nested in its keep cells; oracle/none: their mask); None =
                                            #   keep_ratio. An area, not a share of keep_ratio. Chosen on validation
                                            #   replays 200-204 (session 33, README "Track rules"): ATE median 0.077
-                                           #   (None) → 0.074 (0.4) → 0.071 (0.3) → 0.066 m (0.2); 0.75 and 1 worse
+                                           #   (None) → 0.074 (0.4) → 0.071 (0.3) → 0.066 m (0.2); 0.75, 1 and
+                                           #   (session 34) 0.1 (0.069) worse
+    track_spread_regions: int = 1          # vio, with track_keep_ratio: > 1 spreads the track area over the image: the
+                                           #   cell grid cut into this × this blocks, each taking its share of the
+                                           #   area from its own top-scored keep cells (learned; random: its held
+                                           #   draw's scores the same way), the rest from the top keep cells
+                                           #   anywhere; 1 = the top cells of the whole grid. 3 on validation
+                                           #   replays 200-204 (session 34): median 0.069 vs 0.066 m, not kept
     track_outside_sigma_scale: Optional[float] = None  # vio: a landmark observation outside its frame's keep mask
                                            #   gets pixel_sigma_px × this (the mask as a factor weight instead of
                                            #   a filter; with track_keep_ratio 1 tracks start anywhere); None = off
@@ -165,6 +172,8 @@ class RunConfig:
             raise InputError(f"unknown zupt_test '{self.zupt_test}' (tracks or keyframe)")
         if self.zupt_min_frames < 1:
             raise InputError(f"zupt_min_frames must be >= 1, got {self.zupt_min_frames}")
+        if not (isinstance(self.track_spread_regions, int) and self.track_spread_regions >= 1):
+            raise InputError(f"track_spread_regions must be an integer >= 1, got {self.track_spread_regions!r}")
         if self.track_outside_sigma_scale is not None and not self.track_outside_sigma_scale >= 1.0:
             raise InputError(f"track_outside_sigma_scale must be >= 1 or null, got {self.track_outside_sigma_scale}")
         if self.track_keep_ratio is not None and not 0.0 < self.track_keep_ratio <= 1.0:
@@ -297,8 +306,10 @@ class _MaskMaker:
             cells.flags.writeable = mask.flags.writeable = False
             self.random = (mask, cells)
             if cfg.track_keep_ratio is not None:     # the same draw (nested cells) at the tracks' area
-                self.random_tracks = masking.check_mask(masking.cells_to_mask(
-                    masking.random_cells(self.grid, cfg.track_keep_ratio, image_hw, seed=cfg.seed), image_hw))
+                self.random_tracks = masking.check_mask(masking.cells_to_mask(masking.select_cells_spread(
+                    masking.random_scores(self.grid, cfg.seed), cfg.track_keep_ratio, image_hw,
+                    cfg.track_spread_regions, allowed=cells if cfg.track_keep_ratio <= cfg.keep_ratio else None),
+                    image_hw))
 
     def __call__(self, k: int, img: np.ndarray, dynamic_mask: Optional[np.ndarray] = None):
         """(mask bool H×W or None, scores (M,N) or None, kept cells (M,N) or None, attention ms) of frame ``k``.
@@ -319,15 +330,20 @@ class _MaskMaker:
         cells = masking.select_cells(scores, cfg.keep_ratio, self.hw)
         return masking.cells_to_mask(cells, self.hw), scores, cells, ms
 
-    def track_mask(self, mask: Optional[np.ndarray], scores: Optional[np.ndarray]) -> Optional[np.ndarray]:
+    def track_mask(self, mask: Optional[np.ndarray], scores: Optional[np.ndarray],
+                   cells: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
         """Where this frame's new KLT tracks may start: ``mask`` unless ``track_keep_ratio`` is set (then the
-        learned scores' top cells, or the held random draw, at that area)."""
+        learned scores' top cells among the kept ``cells``, spread by ``track_spread_regions``, or the held random
+        draw, at that area)."""
         from frontend import masking
         r = self.cfg.track_keep_ratio
         if r is None or mask is None:
             return mask
         if scores is not None:
-            return masking.cells_to_mask(masking.select_cells(scores, r, self.hw), self.hw)
+            n = self.cfg.track_spread_regions
+            sel = (masking.select_cells(scores, r, self.hw) if n == 1 else masking.select_cells_spread(
+                scores, r, self.hw, n, allowed=cells if r <= self.cfg.keep_ratio else None))
+            return masking.cells_to_mask(sel, self.hw)
         return self.random_tracks if self.random_tracks is not None else mask
 
     def ahead(self, frames, idx: np.ndarray, detect, track=None):
@@ -347,7 +363,7 @@ class _MaskMaker:
             feat = detect(k, img, mask)
             det_ms = (time.perf_counter() - t0) * 1e3
             return mask, scores, cells, a_ms, feat, det_ms, (None if track is None else
-                                                             track(img, feat, self.track_mask(mask, scores), mask))
+                                                             track(img, feat, self.track_mask(mask, scores, cells), mask))
 
         oracle = self.cfg.mask == "oracle"
 

@@ -126,3 +126,47 @@ def test_new_tracks_start_on_the_top_cells_inside_the_keep_mask_by_default():
     tracks = rand.track_mask(keep, None)
     assert abs(tracks.mean() - 0.2) < 0.03 and not np.any(tracks & ~keep)
     assert _MaskMaker(RunConfig(mask="none"), None, hw).track_mask(None, None) is None
+
+
+def test_a_spread_selection_gives_every_region_its_share_of_the_area():
+    """Scores high only in the top-left quarter: the plain top 20 % lies there alone; spread over 3 × 3 regions
+    each region takes 20 % of its cells (8 of its 40 on a 15 × 24 grid), the highest-scoring ones there; cells
+    outside ``allowed`` are never taken, and a region without allowed cells leaves its share to the best cells left
+    anywhere; one region is the plain selection."""
+    from frontend.masking import select_cells_spread
+    hw = (480, 752)
+    rng = np.random.default_rng(7)
+    s = 0.01 * rng.random((15, 24))
+    s[:7, :12] += 1.0
+    plain = select_cells(s, 0.2, hw)
+    assert plain.sum() == 72 and not plain[7:, :].any() and not plain[:, 12:].any()
+    spread = select_cells_spread(s, 0.2, hw, 3)
+    blocks = [spread[5 * i:5 * i + 5, 8 * j:8 * j + 8] for i in range(3) for j in range(3)]
+    assert [int(b.sum()) for b in blocks] == [8] * 9
+    b = s[10:15, 16:24]                                   # the bottom-right region: its own top 8 cells
+    np.testing.assert_array_equal(blocks[8], b >= np.sort(b.ravel())[-8])
+    np.testing.assert_array_equal(select_cells_spread(s, 0.2, hw, 1), plain)
+    allowed = np.ones_like(plain)
+    allowed[10:, 16:] = False                             # the bottom-right region may take nothing
+    sp = select_cells_spread(s, 0.2, hw, 3, allowed=allowed)
+    assert sp.sum() == 72 and not sp[10:, 16:].any()
+    assert sp[:7, :12].sum() == spread[:7, :12].sum() + 8  # its 8 cells went to the best cells left (top left)
+    with pytest.raises(FrontendError, match="regions must be in"):
+        select_cells_spread(s, 0.2, hw, 16)
+
+
+def test_spread_track_cells_stay_inside_the_keep_cells_for_learned_and_random_alike():
+    from ldyno.errors import InputError
+    from ldyno.pipeline import RunConfig, _MaskMaker
+    rng = np.random.default_rng(5)
+    hw = (480, 752)
+    frame = rng.integers(0, 256, hw, dtype=np.uint8)
+    for mask in ("learned", "random"):
+        mm = _MaskMaker(RunConfig(mask=mask, track_spread_regions=3, threads=1, seed=2), None, hw)
+        keep, scores, cells, _ = mm(0, frame)
+        tracks = mm.track_mask(keep, scores, cells)
+        assert abs(tracks.mean() - 0.2) < 0.03 and not np.any(tracks & ~keep)
+        thirds = [tracks[160 * i:160 * (i + 1), 250 * j:250 * (j + 1)].mean() for i in range(3) for j in range(3)]
+        assert min(thirds) > 0.05, thirds                 # every region holds part of the track area
+    with pytest.raises(InputError, match="track_spread_regions must be an integer >= 1"):
+        RunConfig(track_spread_regions=0).validate()
