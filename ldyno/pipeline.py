@@ -56,7 +56,8 @@ class RunConfig:
     track_keep_ratio: Optional[float] = 0.2   # vio: fraction of the image area where new KLT landmark tracks may
                                            #   start (learned: the top-scored cells, random: the same held draw at
                                            #   this area, nested in its keep cells; oracle/none: their mask); None =
-                                           #   keep_ratio. An area, not a share of keep_ratio. Chosen on validation
+                                           #   keep_ratio. An area, not a share of keep_ratio (larger than it: a
+                                           #   warning, tracks partly outside the keep mask). Chosen on validation
                                            #   replays 200-204 (session 33, README "Track rules"): ATE median 0.077
                                            #   (None) → 0.074 (0.4) → 0.071 (0.3) → 0.066 m (0.2); 0.75, 1 and
                                            #   (session 34) 0.1 (0.069) worse
@@ -279,6 +280,11 @@ class _MaskMaker:
         # the random control's blocks: the default model's grid on these frames (the shipped checkpoint's; on
         # another aspect ratio the grid the learned mask gets there, ModelConfig.grid_for)
         self.grid = ModelConfig().grid_for(image_hw)
+        if (cfg.mask in ("learned", "random") and cfg.backend == "vio" and cfg.track_keep_ratio is not None
+                and cfg.track_keep_ratio > cfg.keep_ratio):
+            log.warning("track_keep_ratio %g is larger than keep_ratio %g: new KLT tracks may start outside the "
+                        "keep mask (on the top %g of the cells; set track_keep_ratio to at most keep_ratio to keep "
+                        "them inside)", cfg.track_keep_ratio, cfg.keep_ratio, cfg.track_keep_ratio)
         if cfg.mask == "learned":
             from ldyno.model.inference import AttentionScorer
             ckpt = Path(cfg.checkpoint) if cfg.checkpoint else SHIPPED_CHECKPOINT

@@ -170,3 +170,17 @@ def test_spread_track_cells_stay_inside_the_keep_cells_for_learned_and_random_al
         assert min(thirds) > 0.05, thirds                 # every region holds part of the track area
     with pytest.raises(InputError, match="track_spread_regions must be an integer >= 1"):
         RunConfig(track_spread_regions=0).validate()
+
+
+def test_a_track_area_wider_than_the_keep_mask_is_said_in_the_log(caplog):
+    import logging
+
+    from ldyno.pipeline import RunConfig, _MaskMaker
+    hw = (480, 752)
+    with caplog.at_level(logging.WARNING, logger="ldyno.pipeline"):
+        _MaskMaker(RunConfig(mask="random", keep_ratio=0.1), None, hw)          # default track area 0.2 > 0.1
+    assert "may start outside the keep mask" in caplog.text
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="ldyno.pipeline"):
+        _MaskMaker(RunConfig(mask="random"), None, hw)                          # 0.2 inside 0.51: nothing said
+    assert caplog.text == ""
