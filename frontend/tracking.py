@@ -29,12 +29,13 @@ from frontend.detectors import in_mask
 from frontend.errors import FrontendError
 
 
-def shi_tomasi_corners(img: np.ndarray, mask: Optional[np.ndarray], max_corners: int, min_distance_px: float
-                       ) -> np.ndarray:
+def shi_tomasi_corners(img: np.ndarray, mask: Optional[np.ndarray], max_corners: int, min_distance_px: float,
+                       block_px: int = 3) -> np.ndarray:
     """Up to ``max_corners`` Shi–Tomasi corners (K,2) float32 of ``img`` (uint8 H×W) inside ``mask`` (bool H×W,
-    None = all), strongest first, at least ``min_distance_px`` apart (quality level 0.01)."""
+    None = all), strongest first, at least ``min_distance_px`` apart (quality level 0.01; the structure tensor
+    summed over ``block_px`` × ``block_px`` pixels)."""
     m = None if mask is None else np.asarray(mask, bool).astype(np.uint8)
-    c = cv2.goodFeaturesToTrack(img, int(max_corners), 0.01, float(min_distance_px), mask=m)
+    c = cv2.goodFeaturesToTrack(img, int(max_corners), 0.01, float(min_distance_px), mask=m, blockSize=int(block_px))
     return np.zeros((0, 2), np.float32) if c is None else c.reshape(-1, 2)
 
 
@@ -66,6 +67,10 @@ class KltConfig:
                                      #   (200-202); on the top 20 % of the learned cells (session 34) keypoints
                                      #   0.083/0.066/0.066/0.089/0.077 vs corners 0.066/0.067/0.066/0.064/0.080
 
+    corner_block_px: int = 3         # Shi–Tomasi seeds: the block (pixels a side) the structure tensor is summed
+                                     #   over (OpenCV's default 3). 7 (about ORB's Harris ranking block) on the
+                                     #   ten validation replays 200-209, learned mask (session 34): better on 8,
+                                     #   median 0.0665 vs 0.0677 m, short of the 3 mm the rule asks: not kept
     max_seed_stretch: float = 2.0    # new tracks start only where the undistortion maps one pixel to at most this
                                      #   many pixels at the focal length (largest singular value of its Jacobian × f):
                                      #   the normalised-plane thresholds and the landmarks' 1 px sigma are then off by
@@ -80,6 +85,8 @@ class KltConfig:
         return not (self.seed_corners == "always" or (self.seed_corners == "masked" and masked))
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.corner_block_px, int) and self.corner_block_px >= 3 and self.corner_block_px % 2):
+            raise FrontendError(f"KltConfig.corner_block_px must be an odd integer >= 3, got {self.corner_block_px!r}")
         if not self.max_seed_stretch >= 1.0:
             raise FrontendError(f"KltConfig.max_seed_stretch must be >= 1, got {self.max_seed_stretch}")
         if isinstance(self.seed_corners, bool):
@@ -130,7 +137,8 @@ class KltTracker:
             ids, pts, out = ids[keep], pts[keep], out[keep]
         seeds = np.asarray(keypoints_px, np.float32).reshape(-1, 2)
         if not self.config.seeds_at_keypoints(mask is not None) and len(ids) < self.config.max_tracks:
-            seeds = shi_tomasi_corners(img, mask, 2 * self.config.max_tracks, self.config.min_distance_px)
+            seeds = shi_tomasi_corners(img, mask, 2 * self.config.max_tracks, self.config.min_distance_px,
+                                       self.config.corner_block_px)
         ids, pts = self._seed(ids, pts, seeds, (h, w))
         out = np.concatenate([out, np.zeros(len(ids) - len(out), np.int32)])    # new tracks start inside the mask
         self._prev, self._ids, self._pts, self._out = img, ids, pts, out

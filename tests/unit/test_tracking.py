@@ -175,3 +175,22 @@ def test_still_parallax_is_the_median_image_motion_of_shared_tracks_with_no_rota
     other = TrackObservations(track_id=np.arange(200, 260), xy_norm=xy)
     assert still_parallax_px(before, other, F) == np.inf
     assert still_parallax_px(None, now, F) == np.inf
+
+
+def test_corner_seeds_use_the_configured_block_size():
+    """The tracker's corner seeds are OpenCV's Shi–Tomasi corners over ``corner_block_px`` × ``corner_block_px``
+    (strongest first), so 3 (the default) and 7 start tracks at different places on the same texture."""
+    img0 = _texture(4)
+    first = {}
+    for b in (3, 7):
+        t = KltTracker(KltConfig(max_tracks=40, min_distance_px=15, seed_corners="always", corner_block_px=b),
+                       _undistort, F)
+        ids, p = t.step(img0, np.zeros((0, 2), np.float32), None)
+        ref = cv2.goodFeaturesToTrack(img0, 80, 0.01, 15.0, blockSize=b).reshape(-1, 2)
+        ref = ref[(ref[:, 0] >= 8) & (ref[:, 0] < 312) & (ref[:, 1] >= 8) & (ref[:, 1] < 232)][:40]
+        np.testing.assert_allclose(p, ref)
+        first[b] = p
+    assert not np.allclose(first[3], first[7])
+    for bad in (2, 4, 3.0):
+        with pytest.raises(FrontendError, match="corner_block_px"):
+            KltConfig(corner_block_px=bad)
