@@ -68,8 +68,8 @@ def _check_keep_ratio(keep_ratio: float) -> float:
     return r
 
 
-def select_cells(scores: np.ndarray, keep_ratio: float, image_hw: tuple[int, int]) -> np.ndarray:
-    """Bool (M,N): the top cells by score whose summed pixel area is closest to ``keep_ratio`` × H×W."""
+def _check_scores(scores: np.ndarray) -> np.ndarray:
+    """``scores`` as a float64 M×N grid; a FrontendError unless it is non-empty, finite and not all zero."""
     s = np.asarray(scores, dtype=np.float64)
     if s.ndim != 2 or s.size == 0:
         raise FrontendError(f"attention scores must be a non-empty M×N grid, got shape {s.shape}")
@@ -77,6 +77,12 @@ def select_cells(scores: np.ndarray, keep_ratio: float, image_hw: tuple[int, int
         raise FrontendError("attention scores contain NaN or infinity")
     if not np.any(s != 0):
         raise FrontendError("attention scores are all zero (no cell to prefer)")
+    return s
+
+
+def select_cells(scores: np.ndarray, keep_ratio: float, image_hw: tuple[int, int]) -> np.ndarray:
+    """Bool (M,N): the top cells by score whose summed pixel area is closest to ``keep_ratio`` × H×W."""
+    s = _check_scores(scores)
     r = _check_keep_ratio(keep_ratio)
     ys, xs = cell_edges(s.shape, image_hw)
     area = np.outer(np.diff(ys), np.diff(xs)).ravel().astype(np.float64)
@@ -109,9 +115,7 @@ def select_cells_spread(scores: np.ndarray, keep_ratio: float, image_hw: tuple[i
     its highest-scoring ``allowed`` cells; the area a block cannot fill (too few allowed cells) goes to the
     highest-scoring allowed cells left anywhere. ``allowed``: bool (M,N), None = every cell. ``regions`` 1 is
     :func:`select_cells` restricted to ``allowed``."""
-    s = np.asarray(scores, dtype=np.float64)
-    if s.ndim != 2 or s.size == 0 or not np.all(np.isfinite(s)):
-        raise FrontendError(f"attention scores must be a finite, non-empty M×N grid, got shape {s.shape}")
+    s = _check_scores(scores)
     r = _check_keep_ratio(keep_ratio)
     M, N = s.shape
     if not 1 <= int(regions) <= min(M, N):

@@ -312,10 +312,8 @@ class _MaskMaker:
             cells.flags.writeable = mask.flags.writeable = False
             self.random = (mask, cells)
             if cfg.track_keep_ratio is not None:     # the same draw (nested cells) at the tracks' area
-                self.random_tracks = masking.check_mask(masking.cells_to_mask(masking.select_cells_spread(
-                    masking.random_scores(self.grid, cfg.seed), cfg.track_keep_ratio, image_hw,
-                    cfg.track_spread_regions, allowed=cells if cfg.track_keep_ratio <= cfg.keep_ratio else None),
-                    image_hw))
+                self.random_tracks = masking.check_mask(masking.cells_to_mask(
+                    self._track_cells(masking.random_scores(self.grid, cfg.seed), cells), image_hw))
 
     def __call__(self, k: int, img: np.ndarray, dynamic_mask: Optional[np.ndarray] = None):
         """(mask bool H×W or None, scores (M,N) or None, kept cells (M,N) or None, attention ms) of frame ``k``.
@@ -346,11 +344,19 @@ class _MaskMaker:
         if r is None or mask is None:
             return mask
         if scores is not None:
-            n = self.cfg.track_spread_regions
-            sel = (masking.select_cells(scores, r, self.hw) if n == 1 else masking.select_cells_spread(
-                scores, r, self.hw, n, allowed=cells if r <= self.cfg.keep_ratio else None))
-            return masking.cells_to_mask(sel, self.hw)
+            return masking.cells_to_mask(self._track_cells(scores, cells), self.hw)
         return self.random_tracks if self.random_tracks is not None else mask
+
+    def _track_cells(self, scores: np.ndarray, cells: Optional[np.ndarray]) -> np.ndarray:
+        """Bool (M,N): the track area's cells, ``track_keep_ratio`` of the image in the top cells of ``scores``
+        (the learned mask's, or the random control's held draw), spread by ``track_spread_regions`` among the kept
+        ``cells`` when the area fits inside them."""
+        from frontend import masking
+        cfg = self.cfg
+        r, n = cfg.track_keep_ratio, cfg.track_spread_regions
+        if n == 1:
+            return masking.select_cells(scores, r, self.hw)
+        return masking.select_cells_spread(scores, r, self.hw, n, allowed=cells if r <= cfg.keep_ratio else None)
 
     def ahead(self, frames, idx: np.ndarray, detect, track=None):
         """(mask, scores, cells, attention ms, features, detect ms) of frames ``idx`` in order, each computed
