@@ -65,25 +65,52 @@ def still_duration_s(samples: ImuSamples, t_ns: int, window_s: float = 1.0, max_
 
 
 def still_start(samples: ImuSamples, t_ns: int, still_s: float = 1.0, gravity_m_s2: float = 9.81,
-                estimate_gyro_bias: bool = False) -> StartState:
+                estimate_gyro_bias: bool = False, average: str = "mean") -> StartState:
     """Start state from a still interval ``[t_ns, t_ns + still_s]``: roll/pitch from the mean specific force
     (which points up when still), yaw 0, position 0, velocity 0, zero accelerometer bias; the gyroscope bias is
-    the mean gyro reading when ``estimate_gyro_bias`` (a still body does not turn), else zero."""
+    the mean gyro reading when ``estimate_gyro_bias`` (a still body does not turn), else zero.
+
+    ``average``: "mean" over every sample, or "median": per axis, the median of the ``STILL_BLOCK_S`` block means
+    (blocks from ``t_ns``; the last partial block left out), which a few blocks of motion at either end of the span
+    do not move (a still span found in the IMU ends up to one detection window after the motion starts). Fewer
+    than 3 whole blocks: the mean."""
+    if average not in ("mean", "median"):
+        raise BackendError(f"still_start: average must be mean or median, got {average!r}")
     t = samples.t_ns
     sel = (t >= t_ns) & (t <= t_ns + int(still_s * 1e9))
     if sel.sum() < 2:
         raise BackendError(f"no IMU samples in the still interval [{t_ns}, {t_ns + int(still_s * 1e9)}]")
-    f = samples.accel_m_s2[sel].mean(axis=0)
+    f, g = samples.accel_m_s2[sel].mean(axis=0), samples.gyro_rad_s[sel].mean(axis=0)
+    if average == "median":
+        blocks = _block_means(samples, int(t_ns), still_s)
+        if blocks is not None:
+            g, f = np.median(blocks[0], axis=0), np.median(blocks[1], axis=0)
     n = np.linalg.norm(f)
     if n < 1e-6:
         raise BackendError("mean specific force over the still interval is zero: cannot find gravity")
-    if abs(n - gravity_m_s2) > 0.5 or np.linalg.norm(samples.gyro_rad_s[sel].mean(axis=0)) > 0.1:
+    if abs(n - gravity_m_s2) > 0.5 or np.linalg.norm(g) > 0.1:
         log.warning("still start: the first %.1f s do not look still (|f| = %.2f m/s²); roll/pitch may be off",
                     still_s, n)
     R = rotation_between(f / n, np.array([0.0, 0.0, 1.0]))  # R_world_body: body "up" → world z
     z3 = np.zeros(3)
-    bg = samples.gyro_rad_s[sel].mean(axis=0) if estimate_gyro_bias else z3.copy()
+    bg = g.copy() if estimate_gyro_bias else z3.copy()
     return StartState(int(t_ns), pose_matrix(R, z3), z3.copy(), bg, z3.copy())
+
+
+def _block_means(samples: ImuSamples, t_ns: int, span_s: float):
+    """(gyro (n,3), accel (n,3)) means over the whole ``STILL_BLOCK_S`` blocks of ``[t_ns, t_ns + span_s]`` that
+    hold samples; None when fewer than 3."""
+    block_ns = int(round(STILL_BLOCK_S * 1e9))
+    n_blocks = int(np.floor(span_s / STILL_BLOCK_S + 1e-9))
+    if n_blocks < 3:
+        return None
+    edges = np.searchsorted(samples.t_ns, int(t_ns) + block_ns * np.arange(n_blocks + 1, dtype=np.int64))
+    g, a = [], []
+    for i0, i1 in zip(edges[:-1], edges[1:]):
+        if i1 > i0:
+            g.append(samples.gyro_rad_s[i0:i1].mean(axis=0))
+            a.append(samples.accel_m_s2[i0:i1].mean(axis=0))
+    return (np.asarray(g), np.asarray(a)) if len(g) >= 3 else None
 
 
 def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:

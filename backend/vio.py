@@ -65,6 +65,8 @@ from backend.imu_only import still_start
 log = logging.getLogger(__name__)
 
 ROTATION_ONLY_TRANSLATION_SIGMA_M = 1e3  # translation sigma of a rotation-only two-view factor (no information)
+STILL_ROT_TRANSLATION_SIGMA_M = 1.0      # translation sigma of the zero-rotation factor (the velocity prior and the
+                                         #   IMU factor hold the position of a still body)
 
 
 @dataclass(frozen=True)
@@ -102,6 +104,11 @@ class VioConfig:
     max_parallax_scale: float = 10.0      # cap on ref_parallax_px / parallax
     direction_only_rot_sigma_rad: float = 0.5  # rotation sigma of a direction-only constraint (no rotation information)
     zupt_sigma_m_s: float = 0.01          # zero-velocity update: velocity prior sigma when a frame is stationary
+    zupt_rot_sigma_rad: float = 0.0       # … and, if > 0, a zero-rotation factor (body pose k-1 → k, this sigma per
+                                          #   axis, translation free) on the same frames: a still body does not turn
+                                          #   either, which ties the gyro bias to the still frames' own gyro readings
+                                          #   (as OpenVINS' zero-velocity update and Kimera-VIO's no-motion factor,
+                                          #   noMotionRotationSigma 1e-4); 0 = off
     zupt_max_speed_m_s: float = 0.1       # … applied only while the predicted speed is below this
     zupt_imu_sigmas: float = 2.0          # > 0: a frame is also stationary when, over the last zupt_imu_window_s, every
                                           #   gyro and accel axis varies (std) by less than this many white-noise sigmas
@@ -120,6 +127,9 @@ class VioConfig:
     init_gyro_bias_sigma: float = 1e-3    # prior on the first gyroscope bias, rad/s
     init_accel_bias_sigma: float = 5e-2   # prior on the first accelerometer bias, m/s²
     still_s: float = 1.0                  # still interval used by initialize_still, seconds
+    still_average: str = "mean"           # a still start's gyro bias and gravity direction: "mean" over every IMU
+                                          #   sample of the still span, or "median" of its 0.1 s block means (robust
+                                          #   to the motion at the end of a span found in the IMU; backend.imu_only)
     reset_rot_sigma_rad: float = 1e-2     # prior on the orientation when the window is restarted after a failure
     reset_pos_sigma_m: float = 1e-2       # prior on the position at a restart
     reset_vel_sigma_m_s: float = 5e-2     # prior on the velocity at a restart
@@ -163,6 +173,10 @@ class VioConfig:
                      "accel_walk_scale"):
             if not getattr(self, name) > 0:
                 raise BackendError(f"VioConfig.{name} must be > 0, got {getattr(self, name)}")
+        if not self.zupt_rot_sigma_rad >= 0:
+            raise BackendError(f"VioConfig.zupt_rot_sigma_rad must be >= 0, got {self.zupt_rot_sigma_rad}")
+        if self.still_average not in ("mean", "median"):
+            raise BackendError(f"VioConfig.still_average must be mean or median, got {self.still_average!r}")
         if self.robust_kernel not in ("huber", "cauchy", "geman_mcclure", "tukey"):
             raise BackendError(f"VioConfig.robust_kernel must be huber, cauchy, geman_mcclure or tukey, "
                                f"got {self.robust_kernel!r}")
@@ -235,6 +249,8 @@ class VioSmoother:
         self._fixed_lag = config.smoother == "fixed_lag"
         self._smoother = self._new_smoother()
         self._link_noise = gtsam.noiseModel.Isotropic.Sigma(6, config.extrinsic_sigma)
+        self._still_rot_noise = None if not config.zupt_rot_sigma_rad > 0 else gtsam.noiseModel.Diagonal.Sigmas(
+            np.array([config.zupt_rot_sigma_rad] * 3 + [STILL_ROT_TRANSLATION_SIGMA_M] * 3))
         kernels = {"huber": gtsam.noiseModel.mEstimator.Huber, "cauchy": gtsam.noiseModel.mEstimator.Cauchy,
                    "geman_mcclure": gtsam.noiseModel.mEstimator.GemanMcClure,
                    "tukey": gtsam.noiseModel.mEstimator.Tukey}
@@ -307,7 +323,8 @@ class VioSmoother:
     def initialize_still(self, t_ns: int) -> None:
         """First state from a still start over ``[t_ns, t_ns + still_s]`` (IMU must already cover it):
         gravity direction from the mean specific force, yaw 0, position 0, zero velocity and biases."""
-        s = still_start(self._samples(), int(t_ns), self.config.still_s, self.noise.gravity_m_s2)
+        s = still_start(self._samples(), int(t_ns), self.config.still_s, self.noise.gravity_m_s2,
+                        average=self.config.still_average)
         self.initialize(s.t_ns, s.T_world_body, s.v_world, s.gyro_bias, s.accel_bias)
 
     def add_frame(self, t_ns: int, two_view: TwoViewConstraint | None, stationary: bool = False,
@@ -363,6 +380,8 @@ class VioSmoother:
         if stationary and np.linalg.norm(x_pred.velocity()) < self.config.zupt_max_speed_m_s:
             graph.add(gtsam.PriorFactorVector(V(k), np.zeros(3),
                                               gtsam.noiseModel.Isotropic.Sigma(3, self.config.zupt_sigma_m_s)))
+            if self._still_rot_noise is not None:
+                graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), gtsam.Pose3(), self._still_rot_noise))
             self.zupts += 1
         values.insert(X(k), x_pred.pose())
         values.insert(V(k), x_pred.velocity())

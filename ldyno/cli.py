@@ -188,7 +188,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_arguments(p)
     p.add_argument("--out", default="ldyno-run", help="result folder (default ./ldyno-run)")
     p.add_argument("--force", action="store_true", help="replace a non-empty output folder")
-    p.add_argument("--seed", type=int, default=None, help="random seed (random mask); same seed → same output")
+    p.add_argument("--seed", type=int, default=None,
+                   help="random seed (the random mask, the VIO direction RANSAC); same seed → same output")
     p.add_argument("--viz", action="store_true", help="also write OUT/run.rrd for the rerun viewer (`rerun "
                    "OUT/run.rrd`; needs pip install 'ldyno-vio[viz]')")
     _add_common(p, out=False, seed=False)

@@ -133,7 +133,8 @@ class RunConfig:
                                            #   depend on it, and a measured pair's figures are those it has with 1
     first_frame: int = 0                   # index of the first cam0 frame used
     max_frames: Optional[int] = None       # use at most this many frames (None = all)
-    seed: int = 0                          # seeds the random mask (and nothing else is random)
+    seed: int = 0                          # seeds the random mask and the 2-point RANSAC of the VIO's direction
+                                           #   constraints (seed + frame index); nothing else is random
     strict: bool = False                   # a cam0 image that fails to decode is an error (default: that frame is
                                            #   skipped with a warning and counted in frames_skipped)
     threads: Optional[int] = 1             # torch threads for attention, set once for the run (None = torch's
@@ -835,7 +836,8 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
         from ldyno.proxies import groundtruth_states
         return groundtruth_states(seq.groundtruth, np.array([t0_ns], np.int64), seq.path).state(0), "groundtruth"
     if cfg.init == "still":
-        return still_start(samples, int(t0_ns), cfg.vio.still_s, estimate_gyro_bias=True), "still"
+        return still_start(samples, int(t0_ns), cfg.vio.still_s, estimate_gyro_bias=True,
+                           average=cfg.vio.still_average), "still"
     if cfg.init == "motion":
         return motion_start_state(seq, cfg, samples, int(t0_ns), asked=True), "motion"
     still_s = still_duration_s(samples, int(t0_ns), window_s=cfg.vio.still_s, max_s=START_SEARCH_S)
@@ -843,10 +845,12 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
         still_s = still_duration_s(samples, int(t0_ns), window_s=MIN_STILL_S, max_s=START_SEARCH_S)
     span_s = (int(samples.t_ns[-1]) - int(t0_ns)) * 1e-9
     if span_s < 0.2:               # too little IMU to tell (a tiny sequence): take what there is as still
-        return still_start(samples, int(t0_ns), max(span_s, 0.0), estimate_gyro_bias=True), "still"
+        return still_start(samples, int(t0_ns), max(span_s, 0.0), estimate_gyro_bias=True,
+                           average=cfg.vio.still_average), "still"
     if still_s < min(MIN_STILL_S, span_s) - 1e-9:
         return motion_start_state(seq, cfg, samples, int(t0_ns)), "motion"
-    return still_start(samples, int(t0_ns), still_s, estimate_gyro_bias=True), "still"
+    return still_start(samples, int(t0_ns), still_s, estimate_gyro_bias=True,
+                       average=cfg.vio.still_average), "still"
 
 
 def motion_start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int, asked: bool = False):

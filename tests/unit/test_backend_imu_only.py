@@ -82,3 +82,43 @@ def test_still_duration_on_the_real_v1_01_start(euroc_micro):
     seq = open_sequence("euroc", euroc_micro)
     d = still_duration_s(imu_samples_of(seq), int(seq.images.t_ns[0]), window_s=1.0, max_s=10.0)
     assert 3.5 <= d <= 5.5, d
+
+
+def test_the_median_still_start_ignores_the_motion_at_the_end_of_the_span():
+    """A still span that runs 0.3 s into a 0.3 rad/s turn (as a span found by a sliding window can): the mean of
+    every sample takes 0.3 · 0.3 / 3.3 ≈ 27 mrad/s of the turn into the z bias, the median of the 0.1 s block means
+    (3 of 33 blocks moving) stays at the true bias (block-mean noise 5 mrad/s / √33 per axis)."""
+    imu = _still_then_turning(3.0, seed=2)
+    bias_true = np.array([0.001, -0.002, 0.003])
+    mean = still_start(imu, 0, 3.3, estimate_gyro_bias=True)
+    median = still_start(imu, 0, 3.3, estimate_gyro_bias=True, average="median")
+    assert mean.gyro_bias[2] - bias_true[2] > 0.02                       # the turn leaks into the mean
+    np.testing.assert_allclose(median.gyro_bias, bias_true, atol=4e-3)
+    up = median.T_world_body[:3, :3] @ np.array([0.0, 0.0, 1.0])          # body z is up in this IMU
+    assert np.degrees(np.arccos(np.clip(up[2], -1, 1))) < 0.5             # roll/pitch from the median force
+    # a span of fewer than 3 whole blocks falls back to the mean; an unknown average is an error
+    np.testing.assert_allclose(still_start(imu, 0, 0.25, estimate_gyro_bias=True, average="median").gyro_bias,
+                               still_start(imu, 0, 0.25, estimate_gyro_bias=True).gyro_bias)
+    with pytest.raises(BackendError, match="average"):
+        still_start(imu, 0, 1.0, average="mode")
+
+
+def test_the_median_still_start_is_nearer_the_real_v1_01_bias(euroc_micro):
+    """The real V1_01 start (rotors idling, take-off about 5 s in): over the still span that ``init: auto`` finds,
+    the median of the block means is nearer the ground truth's gyro bias (OpenVINS' re-optimised estimate) than the
+    mean, which takes in the take-off's first 0.2 s (measured: 2.0 → 1.1 mrad/s off, x axis 1.0 → 0.1)."""
+    from ldyno.config import merge
+    from ldyno.data import open_sequence
+    from ldyno.pipeline import RunConfig, start_state
+    from ldyno.proxies import imu_samples_of
+    seq = open_sequence("euroc", euroc_micro)
+    t0 = int(seq.images.t_ns[0])
+    truth = seq.groundtruth.gyro_bias[0]
+    errs = {}
+    for average in ("mean", "median"):
+        cfg = merge(RunConfig(), {"dataset": "euroc", "path": str(euroc_micro), "vio": {"still_average": average}})
+        start, used = start_state(seq, cfg, imu_samples_of(seq), t0)
+        assert used == "still"
+        errs[average] = np.abs(start.gyro_bias - truth)
+    assert np.linalg.norm(errs["median"]) < 0.7 * np.linalg.norm(errs["mean"]), errs
+    assert errs["median"][0] < 0.5e-3 < errs["mean"][0], errs

@@ -107,6 +107,8 @@ def test_imu_noise_and_walk_scales_multiply_the_data_densities():
     assert n.accel_random_walk == pytest.approx(0.5 * NOISE.accel_random_walk, rel=1e-12)
     with pytest.raises(BackendError, match="window_prior"):
         VioConfig(window_prior="full")
+    with pytest.raises(BackendError, match="still_average"):
+        VioConfig(still_average="trimmed")
 
 
 def _landmark_flight(mode: str, speed_m_s: float = 0.05, seconds: float = 3.0) -> tuple[float, dict]:
@@ -239,3 +241,33 @@ def test_imu_stillness_ends_at_a_gentle_take_off():
     frames_s = np.arange(1, 61) * 0.05
     assert sum(zupts) == 33
     assert not any(z for z, f in zip(zupts, frames_s) if f > 2.0 + 1e-9)
+
+
+@pytest.mark.parametrize("rot_sigma", [0.0, 1e-4])
+def test_zero_rotation_factors_give_a_still_body_its_gyro_bias(rot_sigma):
+    """A body at rest for 2.5 s whose gyro reads a bias of (2, -1, 3) mrad/s (white noise at the data's density),
+    started with a bias off by 2 mrad/s on each axis (sigma 10 mrad/s), every frame stationary, no visual factor.
+    The zero-velocity updates make the horizontal axes' bias observable through the tilt; the vertical axis's only
+    the zero-rotation factors (``zupt_rot_sigma_rad``) reach: off, its error stays at the start's 2 mrad/s and the
+    heading turns by 2 mrad/s × 2.5 s; on, the bias comes out of the still readings to 0.3 mrad/s and the heading
+    stays within 0.01°."""
+    t, gyro, accel = _still_imu(5)
+    bias = np.array([0.002, -0.001, 0.003])
+    s = VioSmoother(VioConfig(zupt_rot_sigma_rad=rot_sigma, zupt_imu_sigmas=0.0), NOISE, T_BC)
+    s.add_imu(t, gyro + bias, accel)
+    s.initialize(0, np.eye(4), np.zeros(3), bias + 0.002, np.zeros(3), gyro_bias_sigma=1e-2)
+    for k in range(1, 51):
+        s.add_frame(k * 50_000_000, None, stationary=True)
+    est = s.estimate()
+    assert s.zupts == 50
+    err = np.abs(est.gyro_bias[-1] - bias)
+    R = est.T_world_body[-1, :3, :3]
+    heading_deg = np.degrees(abs(np.arctan2(R[1, 0], R[0, 0])))
+    if rot_sigma:
+        assert err.max() < 3e-4, err
+        assert heading_deg < 0.01, heading_deg
+    else:
+        assert err[2] > 1.5e-3, err
+        assert heading_deg > 0.2, heading_deg
+    with pytest.raises(BackendError, match="zupt_rot_sigma_rad"):
+        VioConfig(zupt_rot_sigma_rad=-1.0)
