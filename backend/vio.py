@@ -105,10 +105,13 @@ class VioConfig:
     direction_only_rot_sigma_rad: float = 0.5  # rotation sigma of a direction-only constraint (no rotation information)
     zupt_sigma_m_s: float = 0.01          # zero-velocity update: velocity prior sigma when a frame is stationary
     zupt_rot_sigma_rad: float = 0.0       # … and, if > 0, a zero-rotation factor (body pose k-1 → k, this sigma per
-                                          #   axis, translation free) on the same frames: a still body does not turn
+                                          #   axis, translation loose: 1 m) on the same frames: a still body does not turn
                                           #   either, which ties the gyro bias to the still frames' own gyro readings
                                           #   (as OpenVINS' zero-velocity update and Kimera-VIO's no-motion factor,
-                                          #   noMotionRotationSigma 1e-4); 0 = off
+                                          #   noMotionRotationSigma 1e-4); 0 = off. 1e-4 on validation replays
+                                          #   200-205, learned mask (session 35): worse on 5 of 6 (0.0681 / 0.0657 /
+                                          #   0.0689 / 0.0646 / 0.0804 / 0.0619 vs 0.0662 / 0.0666 / 0.0661 / 0.0643 /
+                                          #   0.0799 / 0.0591 m): not default
     zupt_max_speed_m_s: float = 0.1       # … applied only while the predicted speed is below this
     zupt_imu_sigmas: float = 2.0          # > 0: a frame is also stationary when, over the last zupt_imu_window_s, every
                                           #   gyro and accel axis varies (std) by less than this many white-noise sigmas
@@ -124,12 +127,15 @@ class VioConfig:
     init_rot_sigma_rad: float = 1e-3      # prior on the first orientation
     init_pos_sigma_m: float = 1e-3        # prior on the first position
     init_vel_sigma_m_s: float = 1e-2      # prior on the first velocity
-    init_gyro_bias_sigma: float = 1e-3    # prior on the first gyroscope bias, rad/s
+    init_gyro_bias_sigma: float = 1e-3    # prior on the first gyroscope bias, rad/s (1e-2, Kimera-VIO's: validation
+                                          #   replays 200-209, learned mask, median 0.0673 vs 0.0676 m, session 35)
     init_accel_bias_sigma: float = 5e-2   # prior on the first accelerometer bias, m/s²
     still_s: float = 1.0                  # still interval used by initialize_still, seconds
     still_average: str = "mean"           # a still start's gyro bias and gravity direction: "mean" over every IMU
                                           #   sample of the still span, or "median" of its 0.1 s block means (robust
-                                          #   to the motion at the end of a span found in the IMU; backend.imu_only)
+                                          #   to the motion at the end of a span found in the IMU; backend.imu_only).
+                                          #   median on validation replays 200-209, learned mask (session 35): better
+                                          #   on 8, median 0.0672 vs 0.0676 m, short of the 3 mm asked: not default
     reset_rot_sigma_rad: float = 1e-2     # prior on the orientation when the window is restarted after a failure
     reset_pos_sigma_m: float = 1e-2       # prior on the position at a restart
     reset_vel_sigma_m_s: float = 5e-2     # prior on the velocity at a restart
