@@ -135,7 +135,8 @@ class VioConfig:
                                           #   sample of the still span, or "median" of its 0.1 s block means (robust
                                           #   to the motion at the end of a span found in the IMU; backend.imu_only).
                                           #   median on validation replays 200-209, learned mask (session 35): better
-                                          #   on 8, median 0.0672 vs 0.0676 m, short of the 3 mm asked: not default
+                                          #   on 8, median 0.0672 vs 0.0676 m (with init_gyro_bias_sigma 1e-2 too:
+                                          #   better on 9, 0.0669), short of the 3 mm asked: not default
     reset_rot_sigma_rad: float = 1e-2     # prior on the orientation when the window is restarted after a failure
     reset_pos_sigma_m: float = 1e-2       # prior on the position at a restart
     reset_vel_sigma_m_s: float = 5e-2     # prior on the velocity at a restart
