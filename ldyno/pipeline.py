@@ -67,6 +67,13 @@ class RunConfig:
                                            #   draw's scores the same way), the rest from the top keep cells
                                            #   anywhere; 1 = the top cells of the whole grid. 3 on validation
                                            #   replays 200-204 (session 34): median 0.069 vs 0.066 m, not kept
+    track_warmup_s: float = 0.0            # vio, with a mask: for this many seconds from the first frame new KLT tracks
+                                           #   start anywhere in the image (Shi-Tomasi corners, every mask kind alike),
+                                           #   then where the mask says; 0 = from the first frame (the start's gyro
+                                           #   bias is estimated in the first windows, README "What the V1_01 gap is
+                                           #   made of"). 25 on validation replays 200-209, learned mask (session 35):
+                                           #   better on 8 (208: 0.089 → 0.069 m), worse on 202/206 by 6-7 mm, median
+                                           #   0.0705 vs 0.0676 m: not default (and a fixed time outlasts short runs)
     track_outside_sigma_scale: Optional[float] = None  # vio: a landmark observation outside its frame's keep mask
                                            #   gets pixel_sigma_px × this (the mask as a factor weight instead of
                                            #   a filter; with track_keep_ratio 1 tracks start anywhere); None = off
@@ -174,6 +181,8 @@ class RunConfig:
             raise InputError(f"unknown zupt_test '{self.zupt_test}' (tracks or keyframe)")
         if self.zupt_min_frames < 1:
             raise InputError(f"zupt_min_frames must be >= 1, got {self.zupt_min_frames}")
+        if not self.track_warmup_s >= 0:
+            raise InputError(f"track_warmup_s must be >= 0, got {self.track_warmup_s}")
         if not (isinstance(self.track_spread_regions, int) and self.track_spread_regions >= 1):
             raise InputError(f"track_spread_regions must be an integer >= 1, got {self.track_spread_regions!r}")
         if self.track_outside_sigma_scale is not None and not self.track_outside_sigma_scale >= 1.0:
@@ -304,6 +313,8 @@ class _MaskMaker:
         # image's ORB inliers at keep 0.51), which penalises churn, not the lack of learning. The learned mask is
         # smoothed over time and changes slowly; a held draw is at least as steady, so what random loses against
         # it is down to WHERE its cells lie (it keeps 0.45-0.52 of the inliers; README "Fair random control").
+        self._whole_image = np.ones(image_hw, bool)     # the track area while warming up (read-only)
+        self._whole_image.flags.writeable = False
         self.random = None      # (mask, cells) of the held random draw, read-only
         self.random_tracks = None   # the held draw at track_keep_ratio (random, when set)
         if cfg.mask == "random":
@@ -336,12 +347,14 @@ class _MaskMaker:
         return masking.cells_to_mask(cells, self.hw), scores, cells, ms
 
     def track_mask(self, mask: Optional[np.ndarray], scores: Optional[np.ndarray],
-                   cells: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
+                   cells: Optional[np.ndarray] = None, warm_up: bool = False) -> Optional[np.ndarray]:
         """Where this frame's new KLT tracks may start: ``mask`` unless ``track_keep_ratio`` is set (then the
         learned scores' top cells among the kept ``cells``, spread by ``track_spread_regions``, or the held random
-        draw, at that area)."""
+        draw, at that area); the whole image while ``warm_up`` (``track_warmup_s``) under any mask."""
         from frontend import masking
         r = self.cfg.track_keep_ratio
+        if warm_up and mask is not None:
+            return self._whole_image
         if r is None or mask is None:
             return mask
         if scores is not None:
@@ -370,13 +383,19 @@ class _MaskMaker:
         n = self.cfg.threads if self.scorer is not None else None
         init = None if n is None else (lambda: _set_torch_threads(n))   # this thread's torch threads
 
+        t_first = int(self.seq.images.t_ns[int(idx[0])])
+        warm_ns = int(round(self.cfg.track_warmup_s * 1e9))
+
         def job(k: int, img, dyn):
             mask, scores, cells, a_ms = self(k, img, dyn)
             t0 = time.perf_counter()
             feat = detect(k, img, mask)
             det_ms = (time.perf_counter() - t0) * 1e3
-            return mask, scores, cells, a_ms, feat, det_ms, (None if track is None else
-                                                             track(img, feat, self.track_mask(mask, scores, cells), mask))
+            if track is None:
+                return mask, scores, cells, a_ms, feat, det_ms, None
+            warm = int(self.seq.images.t_ns[k]) - t_first < warm_ns
+            return mask, scores, cells, a_ms, feat, det_ms, track(img, feat, self.track_mask(mask, scores, cells, warm),
+                                                                  mask)
 
         oracle = self.cfg.mask == "oracle"
 

@@ -184,3 +184,34 @@ def test_a_track_area_wider_than_the_keep_mask_is_said_in_the_log(caplog):
     with caplog.at_level(logging.WARNING, logger="ldyno.pipeline"):
         _MaskMaker(RunConfig(mask="random"), None, hw)                          # 0.2 inside 0.51: nothing said
     assert caplog.text == ""
+
+
+def test_tracks_start_anywhere_during_the_warm_up_then_on_the_track_area():
+    """track_warmup_s: frames less than that after the first one seed their tracks on the whole image (any mask
+    kind), later frames on the track area (here the random control's held draw at 0.2); the keep mask itself is
+    unchanged throughout, and with no mask nothing changes."""
+    from types import SimpleNamespace
+
+    from ldyno.pipeline import RunConfig, _MaskMaker
+    hw = (480, 752)
+    t_ns = np.arange(10, dtype=np.int64) * 50_000_000 + 7       # 20 Hz
+    seq = SimpleNamespace(images=SimpleNamespace(t_ns=t_ns))
+    frames = SimpleNamespace(load=lambda k: np.zeros(hw, np.uint8))
+
+    def seeded(cfg):
+        mm = _MaskMaker(cfg, seq, hw)
+        out = []
+        for res in mm.ahead(frames, np.arange(2, 10), lambda k, img, m: None,
+                            track=lambda img, feat, seed, keep: (None if seed is None else seed.mean(),
+                                                                 None if keep is None else keep.mean())):
+            out.append(res[-1])
+        return out
+
+    out = seeded(RunConfig(mask="random", track_warmup_s=0.2))      # frames 2..9: 0, 50, … 350 ms after frame 2
+    assert [s for s, _ in out[:4]] == [1.0] * 4                      # 0-150 ms: the whole image
+    assert all(abs(s - 0.2) < 0.02 for s, _ in out[4:])              # from 200 ms: the held draw at 0.2
+    assert all(abs(k - 0.51) < 0.02 for _, k in out)                 # the keep mask never changes
+    assert all(abs(s - 0.2) < 0.02 for s, _ in seeded(RunConfig(mask="random")))          # default: no warm-up
+    assert seeded(RunConfig(mask="none", track_warmup_s=0.2)) == [(None, None)] * 8       # no mask: as before
+    with pytest.raises(Exception, match="track_warmup_s"):
+        RunConfig(track_warmup_s=-1.0).validate()
