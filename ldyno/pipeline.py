@@ -73,7 +73,8 @@ class RunConfig:
                                            #   bias is estimated in the first windows, README "What the V1_01 gap is
                                            #   made of"). 25 on validation replays 200-209, learned mask (session 35):
                                            #   better on 8 (208: 0.089 → 0.069 m), worse on 202/206 by 6-7 mm, median
-                                           #   0.0705 vs 0.0676 m: not default (and a fixed time outlasts short runs)
+                                           #   0.0705 vs 0.0676 m: not default (and a fixed time outlasts short runs);
+                                           #   13: better on 9, mean 0.0675 vs 0.0721, median 0.0670 (measured only)
     track_outside_sigma_scale: Optional[float] = None  # vio: a landmark observation outside its frame's keep mask
                                            #   gets pixel_sigma_px × this (the mask as a factor weight instead of
                                            #   a filter; with track_keep_ratio 1 tracks start anywhere); None = off
