@@ -37,19 +37,10 @@ def still_duration_s(samples: ImuSamples, t_ns: int, window_s: float = 1.0, max_
     of gyro and accelerometer stay under ``STILL_GYRO_STD_RAD_S`` / ``STILL_ACCEL_STD_M_S2``; the still span is
     the union of the still windows that follow each other from ``t_ns``, at most ``max_s``. When the IMU after
     ``t_ns`` is shorter than ``window_s``, the window is all of it."""
-    t = samples.t_ns
-    block_ns = int(STILL_BLOCK_S * 1e9)
-    n_blocks = int(round(max_s / STILL_BLOCK_S))
-    edges = int(t_ns) + block_ns * np.arange(n_blocks + 1, dtype=np.int64)
-    idx = np.searchsorted(t, edges)
-    g, a = [], []
-    for i in range(n_blocks):
-        sl = slice(idx[i], idx[i + 1])
-        if idx[i + 1] - idx[i] < 2:
-            break
-        g.append(samples.gyro_rad_s[sl].mean(0))
-        a.append(samples.accel_m_s2[sl].mean(0))
-    g, a = np.asarray(g), np.asarray(a)
+    g, a, count = _block_means(samples, int(t_ns), int(round(max_s / STILL_BLOCK_S)))
+    sparse = np.flatnonzero(count < 2)          # the blocks up to the first with fewer than 2 samples
+    n = int(sparse[0]) if len(sparse) else len(count)
+    g, a = g[:n], a[:n]
     if len(g) < 2:
         return 0.0
     w = min(int(round(window_s / STILL_BLOCK_S)), len(g))     # a sequence shorter than the window: all of it
@@ -81,10 +72,11 @@ def still_start(samples: ImuSamples, t_ns: int, still_s: float = 1.0, gravity_m_
     if sel.sum() < 2:
         raise BackendError(f"no IMU samples in the still interval [{t_ns}, {t_ns + int(still_s * 1e9)}]")
     f, g = samples.accel_m_s2[sel].mean(axis=0), samples.gyro_rad_s[sel].mean(axis=0)
-    if average == "median":
-        blocks = _block_means(samples, int(t_ns), still_s)
-        if blocks is not None:
-            g, f = np.median(blocks[0], axis=0), np.median(blocks[1], axis=0)
+    n_blocks = int(np.floor(still_s / STILL_BLOCK_S + 1e-9))
+    if average == "median" and n_blocks >= 3:
+        gb, ab, count = _block_means(samples, int(t_ns), n_blocks)
+        if np.count_nonzero(count) >= 3:
+            g, f = np.median(gb[count > 0], axis=0), np.median(ab[count > 0], axis=0)
     n = np.linalg.norm(f)
     if n < 1e-6:
         raise BackendError("mean specific force over the still interval is zero: cannot find gravity")
@@ -97,20 +89,17 @@ def still_start(samples: ImuSamples, t_ns: int, still_s: float = 1.0, gravity_m_
     return StartState(int(t_ns), pose_matrix(R, z3), z3.copy(), bg, z3.copy())
 
 
-def _block_means(samples: ImuSamples, t_ns: int, span_s: float):
-    """(gyro (n,3), accel (n,3)) means over the whole ``STILL_BLOCK_S`` blocks of ``[t_ns, t_ns + span_s]`` that
-    hold samples; None when fewer than 3."""
+def _block_means(samples: ImuSamples, t_ns: int, n_blocks: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(gyro (n,3), accel (n,3), samples per block (n,)) over the ``n_blocks`` consecutive ``STILL_BLOCK_S`` blocks
+    from ``t_ns`` (the still tests' unit); a block without samples has NaN means."""
     block_ns = int(round(STILL_BLOCK_S * 1e9))
-    n_blocks = int(np.floor(span_s / STILL_BLOCK_S + 1e-9))
-    if n_blocks < 3:
-        return None
-    edges = np.searchsorted(samples.t_ns, int(t_ns) + block_ns * np.arange(n_blocks + 1, dtype=np.int64))
-    g, a = [], []
-    for i0, i1 in zip(edges[:-1], edges[1:]):
-        if i1 > i0:
-            g.append(samples.gyro_rad_s[i0:i1].mean(axis=0))
-            a.append(samples.accel_m_s2[i0:i1].mean(axis=0))
-    return (np.asarray(g), np.asarray(a)) if len(g) >= 3 else None
+    idx = np.searchsorted(samples.t_ns, int(t_ns) + block_ns * np.arange(n_blocks + 1, dtype=np.int64))
+    g, a = np.full((n_blocks, 3), np.nan), np.full((n_blocks, 3), np.nan)
+    count = np.diff(idx)
+    for i in np.flatnonzero(count):
+        g[i] = samples.gyro_rad_s[idx[i]:idx[i + 1]].mean(axis=0)
+        a[i] = samples.accel_m_s2[idx[i]:idx[i + 1]].mean(axis=0)
+    return g, a, count
 
 
 def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -855,9 +855,11 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
                              seq.path)
         from ldyno.proxies import groundtruth_states
         return groundtruth_states(seq.groundtruth, np.array([t0_ns], np.int64), seq.path).state(0), "groundtruth"
+
+    def still(span_s: float):       # the still start over [t0_ns, t0_ns + span_s]
+        return still_start(samples, int(t0_ns), span_s, estimate_gyro_bias=True, average=cfg.vio.still_average)
     if cfg.init == "still":
-        return still_start(samples, int(t0_ns), cfg.vio.still_s, estimate_gyro_bias=True,
-                           average=cfg.vio.still_average), "still"
+        return still(cfg.vio.still_s), "still"
     if cfg.init == "motion":
         return motion_start_state(seq, cfg, samples, int(t0_ns), asked=True), "motion"
     still_s = still_duration_s(samples, int(t0_ns), window_s=cfg.vio.still_s, max_s=START_SEARCH_S)
@@ -865,12 +867,10 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
         still_s = still_duration_s(samples, int(t0_ns), window_s=MIN_STILL_S, max_s=START_SEARCH_S)
     span_s = (int(samples.t_ns[-1]) - int(t0_ns)) * 1e-9
     if span_s < 0.2:               # too little IMU to tell (a tiny sequence): take what there is as still
-        return still_start(samples, int(t0_ns), max(span_s, 0.0), estimate_gyro_bias=True,
-                           average=cfg.vio.still_average), "still"
+        return still(max(span_s, 0.0)), "still"
     if still_s < min(MIN_STILL_S, span_s) - 1e-9:
         return motion_start_state(seq, cfg, samples, int(t0_ns)), "motion"
-    return still_start(samples, int(t0_ns), still_s, estimate_gyro_bias=True,
-                       average=cfg.vio.still_average), "still"
+    return still(still_s), "still"
 
 
 def motion_start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int, asked: bool = False):
