@@ -38,6 +38,7 @@ log = logging.getLogger(__name__)
 MASKS = ("learned", "none", "random", "oracle")
 BACKENDS = ("vio", "vo", "imu")
 INITS = ("auto", "still", "motion", "groundtruth")
+WARMUP_FROM = ("first_frame", "still_end")
 NO_VISUAL_REASONS = ("low_parallax", "too_few_inliers", "gated", "no_result")
 SHIPPED_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "ldyno_synth.pt"
 
@@ -75,6 +76,10 @@ class RunConfig:
                                            #   better on 8 (208: 0.089 → 0.069 m), worse on 202/206 by 6-7 mm, median
                                            #   0.0705 vs 0.0676 m: not default (and a fixed time outlasts short runs);
                                            #   13: better on 9, mean 0.0675 vs 0.0721, median 0.0670 (measured only)
+    track_warmup_from: str = "first_frame"  # vio, with a mask: where track_warmup_s counts from: first_frame, or
+                                           #   still_end (the end of the still start the IMU shows, found as init
+                                           #   auto finds it, whatever the init; a moving start ends at once): the
+                                           #   warm-up then covers the still start and track_warmup_s of motion
     track_outside_sigma_scale: Optional[float] = None  # vio: a landmark observation outside its frame's keep mask
                                            #   gets pixel_sigma_px × this (the mask as a factor weight instead of
                                            #   a filter; with track_keep_ratio 1 tracks start anywhere); None = off
@@ -184,6 +189,8 @@ class RunConfig:
             raise InputError(f"zupt_min_frames must be >= 1, got {self.zupt_min_frames}")
         if not self.track_warmup_s >= 0:
             raise InputError(f"track_warmup_s must be >= 0, got {self.track_warmup_s}")
+        if self.track_warmup_from not in WARMUP_FROM:
+            raise InputError(f"track_warmup_from must be one of {', '.join(WARMUP_FROM)}, got {self.track_warmup_from!r}")
         if not (isinstance(self.track_spread_regions, int) and self.track_spread_regions >= 1):
             raise InputError(f"track_spread_regions must be an integer >= 1, got {self.track_spread_regions!r}")
         if self.track_outside_sigma_scale is not None and not self.track_outside_sigma_scale >= 1.0:
@@ -373,19 +380,20 @@ class _MaskMaker:
             return masking.select_cells(scores, r, self.hw)
         return masking.select_cells_spread(scores, r, self.hw, n, allowed=cells if r <= cfg.keep_ratio else None)
 
-    def ahead(self, frames, idx: np.ndarray, detect, track=None):
+    def ahead(self, frames, idx: np.ndarray, detect, track=None, warm_up_s: float = 0.0):
         """(mask, scores, cells, attention ms, features, detect ms) of frames ``idx`` in order, each computed
         in one background thread while the caller still works on the previous frame: attention and
         ``detect(k, img, mask)`` of frame ``k`` overlap matching, geometry and the smoother on the other core
         (same inputs in the same order, so the same results). ``track(img, features, mask)``, if given, runs
-        there too, after the detection, frame by frame in order; its result is appended. ``frames``: a FramePrefetcher; a frame it
+        there too, after the detection, frame by frame in order; its result is appended; for ``warm_up_s`` from
+        the first frame its new tracks may start anywhere (``track_mask``'s warm-up). ``frames``: a FramePrefetcher; a frame it
         could not decode (skip mode) yields None, and the learned mask pairs the next frames with decoded ones only."""
         from concurrent.futures import ThreadPoolExecutor
         n = self.cfg.threads if self.scorer is not None else None
         init = None if n is None else (lambda: _set_torch_threads(n))   # this thread's torch threads
 
         t_first = int(self.seq.images.t_ns[int(idx[0])])
-        warm_ns = int(round(self.cfg.track_warmup_s * 1e9))
+        warm_ns = int(round(warm_up_s * 1e9))
 
         def job(k: int, img, dyn):
             mask, scores, cells, a_ms = self(k, img, dyn)
@@ -603,8 +611,12 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
         if detected(int(k) - cfg.first_frame):     # idx runs first_frame, first_frame + 1, …: k's loop position
             return detector.detect(img, mask)
         return detectors.empty_features(detector.dim, detector.binary)
+    warm_up_s = track_warmup_span_s(cfg, samples, int(t_frames[0])) if vio is not None else 0.0
+    if warm_up_s > 0:
+        log.info("track warm-up: new tracks start anywhere in the first %.2f s", warm_up_s)
     mask_stream = masks.ahead(frames, idx, detect,            # mask + detection (+ KLT tracks) one frame ahead
-                              track=klt_step if vio is not None and klt_tracker is not None else None)
+                              track=klt_step if vio is not None and klt_tracker is not None else None,
+                              warm_up_s=warm_up_s)
     try:
         for j, k in enumerate(idx):
             t = int(t_frames[j])
@@ -840,6 +852,25 @@ def frame_times_imu(t_cam_ns: np.ndarray, cfg: RunConfig, seq: Sequence) -> np.n
     return np.asarray(t_cam_ns, dtype=np.int64) + int(off)
 
 
+def imu_still_span_s(samples, t0_ns: int, cfg: RunConfig) -> float:
+    """How long the body stays still from ``t0_ns`` by the IMU alone, as ``init: auto`` looks for it: windows of
+    ``vio.still_s``, then of ``MIN_STILL_S`` when that finds less (a short still start), up to ``START_SEARCH_S``."""
+    from backend.imu_only import still_duration_s
+    still_s = still_duration_s(samples, int(t0_ns), window_s=cfg.vio.still_s, max_s=START_SEARCH_S)
+    if still_s < MIN_STILL_S:      # a short still start (a short sequence, a quick take-off): shorter windows
+        still_s = still_duration_s(samples, int(t0_ns), window_s=MIN_STILL_S, max_s=START_SEARCH_S)
+    return still_s
+
+
+def track_warmup_span_s(cfg: RunConfig, samples, t0_ns: int) -> float:
+    """Seconds from the first frame (at ``t0_ns``) during which new KLT tracks may start anywhere:
+    ``track_warmup_s``, after the IMU's still start when ``track_warmup_from`` is ``still_end``; 0 = no warm-up."""
+    if cfg.mask == "none" or (cfg.track_warmup_s == 0 and cfg.track_warmup_from == "first_frame"):
+        return 0.0
+    still = imu_still_span_s(samples, t0_ns, cfg) if cfg.track_warmup_from == "still_end" else 0.0
+    return still + cfg.track_warmup_s
+
+
 def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
     """(first state at ``t0_ns``, the init actually used) as ``cfg.init`` says.
 
@@ -848,7 +879,7 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
     (up to ``START_SEARCH_S``; at least ``MIN_STILL_S``). Without one (a moving start) the visual-inertial
     alignment of :func:`motion_start_state` (``motion``); a sequence with under 0.2 s of IMU is taken as still. ``still``: the first ``vio.still_s`` seconds are taken
     as still, whatever the IMU says. ``groundtruth``: the true state (an evaluation aid; needs ground truth)."""
-    from backend.imu_only import still_duration_s, still_start
+    from backend.imu_only import still_start
     if cfg.init == "groundtruth":
         if seq.groundtruth is None:
             raise InputError("--init groundtruth needs state_groundtruth_estimate0 (or the data set's ground truth)",
@@ -862,9 +893,7 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
         return still(cfg.vio.still_s), "still"
     if cfg.init == "motion":
         return motion_start_state(seq, cfg, samples, int(t0_ns), asked=True), "motion"
-    still_s = still_duration_s(samples, int(t0_ns), window_s=cfg.vio.still_s, max_s=START_SEARCH_S)
-    if still_s < MIN_STILL_S:      # a short still start (a short sequence, a quick take-off): shorter windows
-        still_s = still_duration_s(samples, int(t0_ns), window_s=MIN_STILL_S, max_s=START_SEARCH_S)
+    still_s = imu_still_span_s(samples, int(t0_ns), cfg)
     span_s = (int(samples.t_ns[-1]) - int(t0_ns)) * 1e-9
     if span_s < 0.2:               # too little IMU to tell (a tiny sequence): take what there is as still
         return still(max(span_s, 0.0)), "still"

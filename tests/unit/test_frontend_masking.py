@@ -203,7 +203,8 @@ def test_tracks_start_anywhere_during_the_warm_up_then_on_the_track_area():
         out = []
         for res in mm.ahead(frames, np.arange(2, 10), lambda k, img, m: None,
                             track=lambda img, feat, seed, keep: (None if seed is None else seed.mean(),
-                                                                 None if keep is None else keep.mean())):
+                                                                 None if keep is None else keep.mean()),
+                            warm_up_s=cfg.track_warmup_s if cfg.mask != "none" else 0.0):
             out.append(res[-1])
         return out
 
@@ -215,3 +216,34 @@ def test_tracks_start_anywhere_during_the_warm_up_then_on_the_track_area():
     assert seeded(RunConfig(mask="none", track_warmup_s=0.2)) == [(None, None)] * 8       # no mask: as before
     with pytest.raises(Exception, match="track_warmup_s"):
         RunConfig(track_warmup_s=-1.0).validate()
+
+
+def test_the_warm_up_from_the_still_end_covers_the_imus_still_start():
+    """track_warmup_from still_end: the warm-up is the still start the IMU shows (closed form: 200 Hz, still for
+    3 s with rotor-like vibration, then a yaw swing; found within -0.25/+0.15 s, as init auto finds it) plus
+    track_warmup_s; from the first frame it is track_warmup_s alone; a moving start has none to add; no mask, no
+    warm-up; an unknown origin is an error."""
+    from backend.imu import ImuSamples
+    from ldyno.pipeline import RunConfig, track_warmup_span_s
+
+    def _still_then_turning(still_s: float) -> ImuSamples:
+        rng = np.random.default_rng(0)
+        t = np.arange(0, int(12e9) + 1, 5_000_000, dtype=np.int64)
+        gyro = rng.normal(0, 0.024, (len(t), 3))
+        accel = np.tile([0.0, 0.0, 9.81], (len(t), 1)) + rng.normal(0, 0.5, (len(t), 3))
+        moving = t * 1e-9 >= still_s                 # a 1 Hz yaw swing of ±0.3 rad/s and sideways wobble
+        swing = np.sin(2 * np.pi * (t[moving] * 1e-9 - still_s) + 0.5)
+        gyro[moving, 2] += 0.3 * swing
+        accel[moving, 1] += 1.0 * swing
+        return ImuSamples(t, gyro, accel)
+    still = _still_then_turning(3.0)
+    span = track_warmup_span_s(RunConfig(track_warmup_s=8.0, track_warmup_from="still_end"), still, 0)
+    assert 3.0 - 0.25 + 8.0 <= span <= 3.0 + 0.15 + 8.0, span
+    assert track_warmup_span_s(RunConfig(track_warmup_s=8.0), still, 0) == 8.0
+    assert track_warmup_span_s(RunConfig(track_warmup_s=8.0, track_warmup_from="still_end"),
+                               _still_then_turning(0.0), 0) == 8.0
+    assert track_warmup_span_s(RunConfig(), still, 0) == 0.0                              # the default: off
+    assert track_warmup_span_s(RunConfig(mask="none", track_warmup_s=8.0, track_warmup_from="still_end"),
+                               still, 0) == 0.0
+    with pytest.raises(Exception, match="track_warmup_from"):
+        RunConfig(track_warmup_from="take_off").validate()
