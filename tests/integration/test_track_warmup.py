@@ -1,6 +1,5 @@
 """The track warm-up (RunConfig.track_warmup_s / track_warmup_from) from the config to the track seeding."""
 
-import pytest
 
 
 def test_run_passes_the_still_start_plus_the_warm_up_to_the_track_seeding(synth_short, monkeypatch):
