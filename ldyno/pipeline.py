@@ -39,6 +39,7 @@ MASKS = ("learned", "none", "random", "oracle")
 BACKENDS = ("vio", "vo", "imu")
 INITS = ("auto", "still", "motion", "groundtruth")
 WARMUP_FROM = ("first_frame", "still_end")
+WARMUP_AREAS = ("image", "keep_mask")
 NO_VISUAL_REASONS = ("low_parallax", "too_few_inliers", "gated", "no_result")
 SHIPPED_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "ldyno_synth.pt"
 
@@ -80,6 +81,9 @@ class RunConfig:
                                            #   still_end (the end of the still start the IMU shows, found as init
                                            #   auto finds it, whatever the init; a moving start ends at once): the
                                            #   warm-up then covers the still start and track_warmup_s of motion
+    track_warmup_area: str = "image"       # vio, during the warm-up: where new KLT tracks may start: image (anywhere)
+                                           #   or keep_mask (anywhere in the frame's keep mask, not only on the
+                                           #   track area's top cells)
     track_outside_sigma_scale: Optional[float] = None  # vio: a landmark observation outside its frame's keep mask
                                            #   gets pixel_sigma_px × this (the mask as a factor weight instead of
                                            #   a filter; with track_keep_ratio 1 tracks start anywhere); None = off
@@ -189,6 +193,8 @@ class RunConfig:
             raise InputError(f"zupt_min_frames must be >= 1, got {self.zupt_min_frames}")
         if not self.track_warmup_s >= 0:
             raise InputError(f"track_warmup_s must be >= 0, got {self.track_warmup_s}")
+        if self.track_warmup_area not in WARMUP_AREAS:
+            raise InputError(f"track_warmup_area must be one of {', '.join(WARMUP_AREAS)}, got {self.track_warmup_area!r}")
         if self.track_warmup_from not in WARMUP_FROM:
             raise InputError(f"track_warmup_from must be one of {', '.join(WARMUP_FROM)}, got {self.track_warmup_from!r}")
         if not (isinstance(self.track_spread_regions, int) and self.track_spread_regions >= 1):
@@ -358,11 +364,12 @@ class _MaskMaker:
                    cells: Optional[np.ndarray] = None, warm_up: bool = False) -> Optional[np.ndarray]:
         """Where this frame's new KLT tracks may start: ``mask`` unless ``track_keep_ratio`` is set (then the
         learned scores' top cells among the kept ``cells``, spread by ``track_spread_regions``, or the held random
-        draw, at that area); the whole image while ``warm_up`` (``track_warmup_s``) under any mask."""
+        draw, at that area); while ``warm_up`` (``track_warmup_s``), under any mask, the whole image or
+        (``track_warmup_area`` keep_mask) ``mask``."""
         from frontend import masking
         r = self.cfg.track_keep_ratio
         if warm_up and mask is not None:
-            return self._whole_image
+            return self._whole_image if self.cfg.track_warmup_area == "image" else mask
         if r is None or mask is None:
             return mask
         if scores is not None:
@@ -613,7 +620,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
         return detectors.empty_features(detector.dim, detector.binary)
     warm_up_s = track_warmup_span_s(cfg, samples, int(t_frames[0])) if vio is not None else 0.0
     if warm_up_s > 0:
-        log.info("track warm-up: new tracks start anywhere in the first %.2f s", warm_up_s)
+        log.debug("track warm-up: new tracks may start outside the track area in the first %.2f s", warm_up_s)
     mask_stream = masks.ahead(frames, idx, detect,            # mask + detection (+ KLT tracks) one frame ahead
                               track=klt_step if vio is not None and klt_tracker is not None else None,
                               warm_up_s=warm_up_s)

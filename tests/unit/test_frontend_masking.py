@@ -188,7 +188,7 @@ def test_a_track_area_wider_than_the_keep_mask_is_said_in_the_log(caplog):
 
 def test_tracks_start_anywhere_during_the_warm_up_then_on_the_track_area():
     """track_warmup_s: frames less than that after the first one seed their tracks on the whole image (any mask
-    kind), later frames on the track area (here the random control's held draw at 0.2); the keep mask itself is
+    kind; with track_warmup_area keep_mask in the keep mask), later frames on the track area (here the random control's held draw at 0.2); the keep mask itself is
     unchanged throughout, and with no mask nothing changes."""
     from types import SimpleNamespace
 
@@ -213,6 +213,10 @@ def test_tracks_start_anywhere_during_the_warm_up_then_on_the_track_area():
     assert all(abs(s - 0.2) < 0.02 for s, _ in out[4:])              # from 200 ms: the held draw at 0.2
     assert all(abs(k - 0.51) < 0.02 for _, k in out)                 # the keep mask never changes
     assert all(abs(s - 0.2) < 0.02 for s, _ in seeded(RunConfig(mask="random")))          # default: no warm-up
+    keep = seeded(RunConfig(mask="random", track_warmup_s=0.2, track_warmup_area="keep_mask"))
+    assert all(abs(s - 0.51) < 0.02 for s, _ in keep[:4]) and all(abs(s - 0.2) < 0.02 for s, _ in keep[4:])
+    with pytest.raises(Exception, match="track_warmup_area"):
+        RunConfig(track_warmup_area="floor").validate()
     assert seeded(RunConfig(mask="none", track_warmup_s=0.2)) == [(None, None)] * 8       # no mask: as before
     with pytest.raises(Exception, match="track_warmup_s"):
         RunConfig(track_warmup_s=-1.0).validate()
