@@ -80,10 +80,16 @@ class RunConfig:
     track_warmup_from: str = "first_frame"  # vio, with a mask: where track_warmup_s counts from: first_frame, or
                                            #   still_end (the end of the still start the IMU shows, found as init
                                            #   auto finds it, whatever the init; a moving start ends at once): the
-                                           #   warm-up then covers the still start and track_warmup_s of motion
+                                           #   warm-up then covers the still start and track_warmup_s of motion.
+                                           #   still_end with 8 s (one smoother window) on ten fresh validation
+                                           #   replays 210-219, learned mask (session 36): better on 7, mean 0.0694
+                                           #   vs 0.0732, median 0.0651 vs 0.0740, but worse on the worst replay
+                                           #   (213: 0.0934 vs 0.0906): not default by its pre-written rule
     track_warmup_area: str = "image"       # vio, during the warm-up: where new KLT tracks may start: image (anywhere)
                                            #   or keep_mask (anywhere in the frame's keep mask, not only on the
-                                           #   track area's top cells)
+                                           #   track area's top cells). keep_mask with the warm-up above on ten
+                                           #   more validation replays 220-229 (session 36): better on 4, mean
+                                           #   0.0674 vs 0.0677 m: not default
     track_outside_sigma_scale: Optional[float] = None  # vio: a landmark observation outside its frame's keep mask
                                            #   gets pixel_sigma_px × this (the mask as a factor weight instead of
                                            #   a filter; with track_keep_ratio 1 tracks start anywhere); None = off
