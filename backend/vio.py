@@ -105,13 +105,13 @@ class VioConfig:
     direction_only_rot_sigma_rad: float = 0.5  # rotation sigma of a direction-only constraint (no rotation information)
     zupt_sigma_m_s: float = 0.01          # zero-velocity update: velocity prior sigma when a frame is stationary
     zupt_rot_sigma_rad: float = 0.0       # … and, if > 0, a zero-rotation factor (body pose k-1 → k, this sigma per
-                                          #   axis, translation loose: 1 m) on the same frames: a still body does not turn
-                                          #   either, which ties the gyro bias to the still frames' own gyro readings
-                                          #   (as OpenVINS' zero-velocity update and Kimera-VIO's no-motion factor,
-                                          #   noMotionRotationSigma 1e-4); 0 = off. 1e-4 on validation replays
-                                          #   200-205, learned mask (session 35): worse on 5 of 6 (0.0681 / 0.0657 /
-                                          #   0.0689 / 0.0646 / 0.0804 / 0.0619 vs 0.0662 / 0.0666 / 0.0661 / 0.0643 /
-                                          #   0.0799 / 0.0591 m): not default
+                                          #   axis, translation loose: 1 m) on the same frames: a still body does not
+                                          #   turn either, which ties the gyro bias to the still frames' own gyro
+                                          #   readings (as OpenVINS' zero-velocity update and Kimera-VIO's
+                                          #   no-motion factor, noMotionRotationSigma 1e-4); 0 = off. 1e-4 on
+                                          #   validation replays 200-205, learned mask (session 35): worse on 5 of 6
+                                          #   (0.0681 / 0.0657 / 0.0689 / 0.0646 / 0.0804 / 0.0619 vs 0.0662 /
+                                          #   0.0666 / 0.0661 / 0.0643 / 0.0799 / 0.0591 m): not default
     zupt_max_speed_m_s: float = 0.1       # … applied only while the predicted speed is below this
     zupt_imu_sigmas: float = 2.0          # > 0: a frame is also stationary when, over the last zupt_imu_window_s, every
                                           #   gyro and accel axis varies (std) by less than this many white-noise sigmas

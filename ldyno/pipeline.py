@@ -200,9 +200,11 @@ class RunConfig:
         if not self.track_warmup_s >= 0:
             raise InputError(f"track_warmup_s must be >= 0, got {self.track_warmup_s}")
         if self.track_warmup_area not in WARMUP_AREAS:
-            raise InputError(f"track_warmup_area must be one of {', '.join(WARMUP_AREAS)}, got {self.track_warmup_area!r}")
+            raise InputError(f"track_warmup_area must be one of {', '.join(WARMUP_AREAS)}, "
+                             f"got {self.track_warmup_area!r}")
         if self.track_warmup_from not in WARMUP_FROM:
-            raise InputError(f"track_warmup_from must be one of {', '.join(WARMUP_FROM)}, got {self.track_warmup_from!r}")
+            raise InputError(f"track_warmup_from must be one of {', '.join(WARMUP_FROM)}, "
+                             f"got {self.track_warmup_from!r}")
         if not (isinstance(self.track_spread_regions, int) and self.track_spread_regions >= 1):
             raise InputError(f"track_spread_regions must be an integer >= 1, got {self.track_spread_regions!r}")
         if self.track_outside_sigma_scale is not None and not self.track_outside_sigma_scale >= 1.0:
@@ -399,8 +401,9 @@ class _MaskMaker:
         ``detect(k, img, mask)`` of frame ``k`` overlap matching, geometry and the smoother on the other core
         (same inputs in the same order, so the same results). ``track(img, features, mask)``, if given, runs
         there too, after the detection, frame by frame in order; its result is appended; for ``warm_up_s`` from
-        the first frame its new tracks may start anywhere (``track_mask``'s warm-up). ``frames``: a FramePrefetcher; a frame it
-        could not decode (skip mode) yields None, and the learned mask pairs the next frames with decoded ones only."""
+        the first frame its new tracks may start anywhere (``track_mask``'s warm-up). ``frames``: a
+        FramePrefetcher; a frame it could not decode (skip mode) yields None, and the learned mask pairs the next
+        frames with decoded ones only."""
         from concurrent.futures import ThreadPoolExecutor
         n = self.cfg.threads if self.scorer is not None else None
         init = None if n is None else (lambda: _set_torch_threads(n))   # this thread's torch threads

@@ -1,7 +1,6 @@
 """The track warm-up (RunConfig.track_warmup_s / track_warmup_from) from the config to the track seeding."""
 
 
-
 def test_run_passes_the_still_start_plus_the_warm_up_to_the_track_seeding(synth_short, monkeypatch):
     """The run computes the warm-up once from its own IMU (the fixture's still start is 0.5 s, then the motion
     fades in over 0.5 s) and hands it to the track seeding; off by default."""

@@ -188,8 +188,8 @@ def test_a_track_area_wider_than_the_keep_mask_is_said_in_the_log(caplog):
 
 def test_tracks_start_anywhere_during_the_warm_up_then_on_the_track_area():
     """track_warmup_s: frames less than that after the first one seed their tracks on the whole image (any mask
-    kind; with track_warmup_area keep_mask in the keep mask), later frames on the track area (here the random control's held draw at 0.2); the keep mask itself is
-    unchanged throughout, and with no mask nothing changes."""
+    kind; with track_warmup_area keep_mask in the keep mask), later frames on the track area (here the random
+    control's held draw at 0.2); the keep mask itself is unchanged throughout, and with no mask nothing changes."""
     from types import SimpleNamespace
 
     from ldyno.pipeline import RunConfig, _MaskMaker
