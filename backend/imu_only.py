@@ -28,13 +28,18 @@ STILL_BLOCK_S = 0.1              # still detection: the IMU is averaged over blo
 STILL_GYRO_STD_RAD_S = 0.02      # … still while the block means of the gyro vary by less than this (std, per axis)
 STILL_ACCEL_STD_M_S2 = 0.25      # … and those of the accelerometer by less than this
 # (EuRoC V1_01 idling: ≤ 0.007 rad/s and ≤ 0.10 m/s²; in flight ≥ 0.035 rad/s or ≥ 0.5 m/s² over 1 s windows)
+STILL_GYRO_MEAN_RAD_S = 0.1      # … and the gyro's mean over the window is under this (norm): a still body's mean
+                                 #   gyro is its bias (EuRoC's ADIS16448: a few mrad/s), while a steady turn has
+                                 #   steady block means too and passes the spread tests (0.3 rad/s at 0.3 s windows);
+                                 #   the same bound as still_start's "does not look still" warning
 
 
 def still_duration_s(samples: ImuSamples, t_ns: int, window_s: float = 1.0, max_s: float = 10.0) -> float:
     """How long the body stays still from ``t_ns`` on, by the IMU alone (0.0 = not still for ``window_s``).
 
     A sliding ``window_s`` window (steps of one block) is still when the standard deviations of the block means
-    of gyro and accelerometer stay under ``STILL_GYRO_STD_RAD_S`` / ``STILL_ACCEL_STD_M_S2``; the still span is
+    of gyro and accelerometer stay under ``STILL_GYRO_STD_RAD_S`` / ``STILL_ACCEL_STD_M_S2`` and the gyro's mean is
+    under ``STILL_GYRO_MEAN_RAD_S`` (a steady turn is not still); the still span is
     the union of the still windows that follow each other from ``t_ns``, at most ``max_s``. When the IMU after
     ``t_ns`` is shorter than ``window_s``, the window is all of it."""
     g, a, count = _block_means(samples, int(t_ns), int(round(max_s / STILL_BLOCK_S)))
@@ -48,7 +53,9 @@ def still_duration_s(samples: ImuSamples, t_ns: int, window_s: float = 1.0, max_
     for i in range(0, len(g) - w + 1):
         if i > end:
             break
-        if g[i:i + w].std(0).max() < STILL_GYRO_STD_RAD_S and a[i:i + w].std(0).max() < STILL_ACCEL_STD_M_S2:
+        gw = g[i:i + w]
+        if (gw.std(0).max() < STILL_GYRO_STD_RAD_S and a[i:i + w].std(0).max() < STILL_ACCEL_STD_M_S2
+                and np.linalg.norm(gw.mean(0)) < STILL_GYRO_MEAN_RAD_S):
             end = i + w
         elif i == 0:
             return 0.0
@@ -80,7 +87,7 @@ def still_start(samples: ImuSamples, t_ns: int, still_s: float = 1.0, gravity_m_
     n = np.linalg.norm(f)
     if n < 1e-6:
         raise BackendError("mean specific force over the still interval is zero: cannot find gravity")
-    if abs(n - gravity_m_s2) > 0.5 or np.linalg.norm(g) > 0.1:
+    if abs(n - gravity_m_s2) > 0.5 or np.linalg.norm(g) > STILL_GYRO_MEAN_RAD_S:
         log.warning("still start: the first %.1f s do not look still (|f| = %.2f m/s²); roll/pitch may be off",
                     still_s, n)
     R = rotation_between(f / n, np.array([0.0, 0.0, 1.0]))  # R_world_body: body "up" → world z

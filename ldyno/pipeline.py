@@ -100,6 +100,12 @@ class RunConfig:
                                            #   the first still_s seconds are still) | motion (align KLT tracks of
                                            #   the first seconds with the IMU, backend/vi_init.py) | groundtruth
                                            #   (evaluation aid: the true first state; recorded as such)
+    init_still_max_disparity_px: float = 10.0  # init auto: a still start the IMU shows is taken only if the images
+                                           #   agree: over its first vio.still_s seconds, the KLT tracks from its
+                                           #   first frame move at most this far (px, lower quartile, so moving
+                                           #   objects on up to 3/4 of them do not count); else (a constant-velocity
+                                           #   start, which an IMU cannot tell from a still one) the moving start.
+                                           #   OpenVINS' EuRoC init_max_disparity; inf = the IMU alone (before)
     motion_init: MotionInitConfig = field(default_factory=MotionInitConfig)  # the moving-start alignment
     cam_imu_offset_ns: Optional[int] = None  # camera–IMU time offset: a frame stamped t_cam was taken at IMU time
                                            #   t_cam + offset; None = the data's own (Kalibr's timeshift_cam_imu
@@ -197,6 +203,8 @@ class RunConfig:
             raise InputError(f"unknown zupt_test '{self.zupt_test}' (tracks or keyframe)")
         if self.zupt_min_frames < 1:
             raise InputError(f"zupt_min_frames must be >= 1, got {self.zupt_min_frames}")
+        if not self.init_still_max_disparity_px > 0:
+            raise InputError(f"init_still_max_disparity_px must be > 0, got {self.init_still_max_disparity_px}")
         if not self.track_warmup_s >= 0:
             raise InputError(f"track_warmup_s must be >= 0, got {self.track_warmup_s}")
         if self.track_warmup_area not in WARMUP_AREAS:
@@ -891,7 +899,8 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
     """(first state at ``t0_ns``, the init actually used) as ``cfg.init`` says.
 
     ``auto``: the robot's own sensors: a still start from ``t0_ns`` found in the IMU
-    (:func:`backend.imu_only.still_duration_s`); gravity and the gyroscope bias come from the whole still span
+    (:func:`backend.imu_only.still_duration_s`) that the images do not contradict (:func:`start_disparity_px` at
+    most ``init_still_max_disparity_px``); gravity and the gyroscope bias come from the whole still span
     (up to ``START_SEARCH_S``; at least ``MIN_STILL_S``). Without one (a moving start) the visual-inertial
     alignment of :func:`motion_start_state` (``motion``); a sequence with under 0.2 s of IMU is taken as still. ``still``: the first ``vio.still_s`` seconds are taken
     as still, whatever the IMU says. ``groundtruth``: the true state (an evaluation aid; needs ground truth)."""
@@ -915,14 +924,71 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
         return still(max(span_s, 0.0)), "still"
     if still_s < min(MIN_STILL_S, span_s) - 1e-9:
         return motion_start_state(seq, cfg, samples, int(t0_ns)), "motion"
+    disparity = start_disparity_px(seq, cfg, int(t0_ns), min(still_s, cfg.vio.still_s))
+    if disparity is not None and disparity > cfg.init_still_max_disparity_px:
+        why = (f"the IMU reads still for {still_s:.1f} s from {t0_ns} but the images move {disparity:.1f} px in its "
+               f"first {min(still_s, cfg.vio.still_s):.1f} s (more than init_still_max_disparity_px "
+               f"{cfg.init_still_max_disparity_px:g}: a constant-velocity start?)")
+        log.info("%s: the moving start instead", why)
+        return motion_start_state(seq, cfg, samples, int(t0_ns), why=why), "motion"
     return still(still_s), "still"
 
 
-def motion_start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int, asked: bool = False):
+START_DISPARITY_MIN_TRACKS = 20   # start_disparity_px: fewer tracks at the first frame and the images cannot tell
+
+
+def start_disparity_px(seq: Sequence, cfg: RunConfig, t0_ns: int, span_s: float) -> Optional[float]:
+    """How far the images move over ``[t0_ns, t0_ns + span_s]`` (frame times on the IMU clock): Shi–Tomasi corners
+    of the first frame there (the whole image) followed frame to frame by pyramidal Lucas–Kanade; per frame the lower
+    quartile of the tracks' distance (px) from where they started; the largest over the frames. A still camera
+    stays under a pixel whatever moves in front of it on up to three quarters of the tracks; a camera moving at
+    constant velocity, which the IMU reads as still, moves all of them. inf when the first frame's tracks are lost
+    (under ``START_DISPARITY_MIN_TRACKS`` left: too fast to follow); None when the images cannot tell (no images,
+    under two frames in the span, too few corners in the first frame, or it does not decode)."""
+    from frontend.tracking import shi_tomasi_corners
+    images = seq.images
+    if images is None:
+        return None
+    t_all = frame_times_imu(images.t_ns, cfg, seq)
+    idx = np.nonzero((t_all >= t0_ns) & (t_all <= t0_ns + int(round(span_s * 1e9))))[0]
+    if len(idx) < 2:
+        return None
+    try:
+        prev = images.load(int(idx[0]))
+    except InputError:
+        if cfg.strict:
+            raise
+        return None
+    p0 = shi_tomasi_corners(prev, None, 200, 15.0)
+    if len(p0) < START_DISPARITY_MIN_TRACKS:
+        return None
+    start, pts = p0.copy(), p0.reshape(-1, 1, 2)
+    lk = dict(winSize=(21, 21), maxLevel=3,
+              criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+    worst = 0.0
+    for k in idx[1:]:
+        try:
+            img = images.load(int(k))
+        except InputError:
+            if cfg.strict:
+                raise
+            continue                    # an undecodable frame: the next one is followed from the last decoded
+        nxt, st, _ = cv2.calcOpticalFlowPyrLK(prev, img, pts, None, **lk)
+        ok = (st.ravel() == 1) & np.all(np.isfinite(nxt.reshape(-1, 2)), axis=1)
+        start, pts, prev = start[ok], nxt[ok], img
+        if len(pts) < START_DISPARITY_MIN_TRACKS:
+            return float("inf")
+        worst = max(worst, float(np.percentile(np.linalg.norm(pts.reshape(-1, 2) - start, axis=1), 25)))
+    return worst
+
+
+def motion_start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int, asked: bool = False,
+                       why: Optional[str] = None):
     """The first state from a moving start: KLT tracks (Shi–Tomasi corners, the whole image) over the first
     ``motion_init.window_s`` seconds from ``t0_ns``, aligned with the IMU (:func:`backend.vi_init.motion_start`).
     An InputError that names the other starts when the alignment cannot be trusted (``asked``: it was
-    requested with ``--init motion``, not chosen by ``auto`` for want of a still start)."""
+    requested with ``--init motion``, not chosen by ``auto``; ``why``: why ``auto`` chose it, for the message;
+    default: no still start in the IMU)."""
     from backend.vi_init import MotionInitError, motion_start
     from frontend.tracking import KltTracker, shi_tomasi_corners
     from ldyno.proxies import imu_noise_of
@@ -953,8 +1019,8 @@ def motion_start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int, asked
                            gravity_m_s2=imu_noise_of(seq).gravity_m_s2, T_body_imu=seq.imu.T_body_imu,
                            max_gap_ns=cfg.vio.max_imu_gap_ns)
     except MotionInitError as exc:
-        why = "" if asked else f"no still start in the IMU from {t0_ns}, and "
-        raise InputError(f"{why}the visual-inertial start failed: {exc}; {hint}", seq.path) from None
+        because = "" if asked else f"{why or f'no still start in the IMU from {t0_ns}'}, and "
+        raise InputError(f"{because}the visual-inertial start failed: {exc}; {hint}", seq.path) from None
     log.info("moving start: visual-inertial alignment over %d frames, %d tracks, |g| %.2f m/s² before it was "
              "fixed, rays within %.3f deg (median)", res.frames, res.features, res.gravity_free_m_s2,
              res.residual_deg)

@@ -212,6 +212,60 @@ def test_the_motion_start_runs_on_the_real_slice_and_refuses_a_still_camera(euro
     assert r.returncode == 2 and "barely moves" in r.stderr.strip().splitlines()[-1]
 
 
+def _gliding_start(src: Path, dst: Path, v_xyz) -> Path:
+    """The slice with its ground truth turned into a straight glide at the constant velocity ``v_xyz`` (m/s, from the
+    first ground-truth position; orientations and biases kept). The IMU is unchanged: it reads the MAV idling on
+    the ground, which is what an IMU reads at constant velocity too (no acceleration, no turn)."""
+    import shutil
+    shutil.copytree(src, dst)
+    f = dst / "mav0/state_groundtruth_estimate0/data.csv"
+    header, *rows = f.read_text().splitlines()
+    t = np.array([int(r.split(",")[0]) for r in rows], np.int64)
+    x = np.array([[float(c) for c in r.split(",")[1:]] for r in rows])
+    x[:, 0:3] = x[0, 0:3] + np.outer((t - t[0]) * 1e-9, v_xyz)
+    x[:, 7:10] = v_xyz
+    f.write_text("\n".join([header] + [",".join([str(ti)] + [repr(float(c)) for c in row])
+                                        for ti, row in zip(t.tolist(), x)]) + "\n")
+    return dst
+
+
+def test_a_constant_velocity_start_is_not_taken_as_still(euroc_micro: Path, replay: Path, tmp_path: Path):
+    """init auto asks the images before it takes a still start from the IMU. A 0.5 m/s glide rendered along the
+    slice's idling IMU (3 s): the IMU reads still for 5.2 s, but the tracks of the first second move (lower quartile
+    measured 21 px; the still replay's first second about 1 px), so the still start is refused. The moving start
+    cannot tell a constant velocity either (no acceleration: measured velocity sigma 0.79 m/s), so the run stops
+    with a clear error (exit 2) that says why and names --init groundtruth, and writes nothing. Taking the start as
+    still anyway (--init still, what auto did before) runs 1.09 m off in 3 s (measured; the true start 0.011 m)."""
+    from ldyno.config import merge
+    from ldyno.errors import InputError
+    from ldyno.pipeline import RunConfig, frame_times_imu, start_disparity_px, start_state
+    from ldyno.proxies import imu_samples_of
+    glide = generate_replay(ReplayConfig(source=str(_gliding_start(euroc_micro, tmp_path / "src", [0.5, 0.0, 0.0])),
+                                         duration_s=3.0), tmp_path / "glide", progress=False)
+    for path, still_px in ((replay, True), (glide, False)):
+        seq = open_sequence("euroc", path)
+        cfg = RunConfig(dataset="euroc", path=str(path))
+        t0 = int(frame_times_imu(seq.images.t_ns, cfg, seq)[0])
+        d = start_disparity_px(seq, cfg, t0, 1.0)
+        print(path.name, "disparity over the first second", d)
+        assert (d < 3.0) if still_px else (d > 15.0), d
+        if still_px:
+            assert start_state(seq, cfg, imu_samples_of(seq), t0)[1] == "still"
+        else:
+            with pytest.raises(InputError, match="images move.*visual-inertial start failed"):
+                start_state(seq, cfg, imu_samples_of(seq), t0)
+            imu_alone = merge(cfg, {"init_still_max_disparity_px": float("inf")})     # the IMU alone: still
+            assert start_state(seq, imu_alone, imu_samples_of(seq), t0)[1] == "still"
+    r = subprocess.run([sys.executable, "-m", "ldyno.cli", "run", "--quiet", "--dataset", "euroc", "--path",
+                        str(glide), "--out", str(tmp_path / "o")], capture_output=True, text=True)
+    assert r.returncode == 2, r.stderr[-500:]
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.startswith("error: ") and "IMU reads still" in last and "images move" in last
+    assert "--init groundtruth" in last and not (tmp_path / "o").exists()
+    still = _run("--dataset", "euroc", "--path", str(glide), "--init", "still", "--out", str(tmp_path / "s"))
+    assert still["init"] == "still" and still["ate_rmse_m"] > 0.5
+
+
 def test_a_larger_room_can_be_asked_for(euroc_micro: Path, tmp_path: Path):
     """--room-m L W H: V1_01 in a 20 × 16 × 4 m hall (walls far out, as in EuRoC's machine hall); smaller than the
     default or on the synthetic loop it is an error."""

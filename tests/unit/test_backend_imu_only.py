@@ -57,14 +57,31 @@ def _still_then_turning(still_s: float, seed: int = 0) -> ImuSamples:
     return ImuSamples(t, gyro, accel)
 
 
+@pytest.mark.parametrize("window_s", [1.0, 0.3])
 @pytest.mark.parametrize("still_s", [0.0, 2.0, 4.5])
-def test_still_duration_is_found_from_the_imu(still_s: float):
+def test_still_duration_is_found_from_the_imu(still_s: float, window_s: float):
+    """Also with init auto's short fallback windows (0.3 s): there the 1 Hz wobble barely moves the block means, and
+    only the gyro's mean (0.3 rad/s) tells the steady turn from a still body (before: 8 s of it read as still)."""
     from backend.imu_only import still_duration_s
-    d = still_duration_s(_still_then_turning(still_s), 0, window_s=1.0, max_s=8.0)
-    if still_s < 1.0:
+    d = still_duration_s(_still_then_turning(still_s), 0, window_s=window_s, max_s=8.0)
+    if still_s < window_s:
         assert d == 0.0
     else:
         assert still_s - 0.25 <= d <= still_s + 0.15, d
+
+
+def test_a_steady_turn_is_not_still():
+    """A constant 0.3 rad/s yaw with no other motion: every block mean is the same, so the spread tests alone call
+    it still; its gyro mean (the norm, above STILL_GYRO_MEAN_RAD_S) does not. A still body with a 0.05 rad/s gyro
+    bias stays still."""
+    from backend.imu_only import still_duration_s
+    t = np.arange(0, int(3e9) + 1, 5_000_000, dtype=np.int64)
+    rng = np.random.default_rng(3)
+    accel = np.tile([0.0, 0.0, 9.81], (len(t), 1)) + rng.normal(0, 0.5, (len(t), 3))
+    gyro = rng.normal(0, 0.024, (len(t), 3))
+    for window_s in (1.0, 0.3):
+        assert still_duration_s(ImuSamples(t, gyro + [0.0, 0.0, 0.3], accel), 0, window_s, 3.0) == 0.0
+        assert still_duration_s(ImuSamples(t, gyro + [0.03, -0.04, 0.0], accel), 0, window_s, 3.0) == 3.0
 
 
 def test_still_start_takes_the_gyro_bias_from_the_still_span():
