@@ -84,7 +84,9 @@ class RunConfig:
                                            #   still_end with 8 s (one smoother window) on ten fresh validation
                                            #   replays 210-219, learned mask (session 36): better on 7, mean 0.0694
                                            #   vs 0.0732, median 0.0651 vs 0.0740, but worse on the worst replay
-                                           #   (213: 0.0934 vs 0.0906): not default by its pre-written rule
+                                           #   (213: 0.0934 vs 0.0906): not default by its pre-written rule; on the
+                                           #   20 s synthetic validation seeds 200/201 it costs what the mask gains
+                                           #   (0.079/0.097 vs 0.050/0.040 m, full image 0.122/0.212; session 37)
     track_warmup_area: str = "image"       # vio, during the warm-up: where new KLT tracks may start: image (anywhere)
                                            #   or keep_mask (anywhere in the frame's keep mask, not only on the
                                            #   track area's top cells). keep_mask with the warm-up above on ten
