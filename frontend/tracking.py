@@ -118,7 +118,8 @@ class KltTracker:
     def step(self, image: np.ndarray, keypoints_px: np.ndarray, mask: Optional[np.ndarray] = None
              ) -> tuple[np.ndarray, np.ndarray]:
         """Follow the live tracks into ``image`` (uint8 H×W) and start new ones at ``keypoints_px`` (K,2), strongest
-        first; ``mask``: bool H×W keep mask (None = all). Returns (track ids (M,) int64, points (M,2) float64 px) of
+        first, or at corners (``seed_corners``); ``mask``: bool H×W, where new tracks may start (None = all; the
+        keypoints outside it are passed over). Returns (track ids (M,) int64, points (M,2) float64 px) of
         every track alive in this frame (new ones included)."""
         img = np.asarray(image)
         if img.ndim != 2 or img.dtype != np.uint8:
@@ -139,6 +140,8 @@ class KltTracker:
         if not self.config.seeds_at_keypoints(mask is not None) and len(ids) < self.config.max_tracks:
             seeds = shi_tomasi_corners(img, mask, 2 * self.config.max_tracks, self.config.min_distance_px,
                                        self.config.corner_block_px)
+        elif mask is not None and len(seeds):      # keypoints found under a wider mask start tracks in this one only
+            seeds = seeds[in_mask(seeds, np.asarray(mask, bool))]
         ids, pts = self._seed(ids, pts, seeds, (h, w))
         out = np.concatenate([out, np.zeros(len(ids) - len(out), np.int32)])    # new tracks start inside the mask
         self._prev, self._ids, self._pts, self._out = img, ids, pts, out

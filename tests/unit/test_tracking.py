@@ -108,6 +108,20 @@ def test_seed_corners_starts_tracks_at_corners_inside_the_mask_only():
     assert len(t2.step(img0, np.zeros((0, 2), np.float32), mask)[0]) == 0   # never: the detector's keypoints only
 
 
+def test_keypoint_seeds_start_tracks_inside_the_mask_only():
+    """seed_corners never with a mask: the detector's keypoints (found under the wider keep mask) start tracks only
+    inside the mask given (the track area); before session 37 every keypoint did, so the track area was ignored."""
+    img0 = _texture(5)
+    mask = np.zeros(img0.shape, bool)
+    mask[:, 160:] = True                                             # the right half only
+    t = KltTracker(KltConfig(max_tracks=500, min_distance_px=10, seed_corners="never"), _undistort, F)
+    ids, p = t.step(img0, _grid(), mask)
+    right = _grid()[:, 0] >= 160
+    assert len(ids) == right.sum() and np.allclose(np.sort(p[:, 0]), np.sort(_grid()[right, 0]))
+    assert len(KltTracker(KltConfig(max_tracks=500, min_distance_px=10, seed_corners="never"), _undistort, F)
+               .step(img0, _grid())[0]) == len(_grid())              # no mask: all of them
+
+
 def test_seed_corners_masked_uses_corners_only_under_a_keep_mask():
     img0 = _texture(4)
     mask = np.zeros(img0.shape, bool)
