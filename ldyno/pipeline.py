@@ -943,8 +943,9 @@ def start_disparity_px(seq: Sequence, cfg: RunConfig, t0_ns: int, span_s: float)
     """How far the images move over ``[t0_ns, t0_ns + span_s]`` (frame times on the IMU clock): Shi–Tomasi corners
     of the first frame there (the whole image) followed frame to frame by pyramidal Lucas–Kanade; per frame the lower
     quartile of the tracks' distance (px) from where they started; the largest over the frames. A still camera
-    stays under a pixel whatever moves in front of it on up to three quarters of the tracks; a camera moving at
-    constant velocity, which the IMU reads as still, moves all of them. inf when the first frame's tracks are lost
+    stays at about a pixel (0.8–1.3 px over the first second of the real V1_01 start and its replays) whatever moves
+    in front of it on up to three quarters of the tracks; a camera moving at constant velocity, which the IMU reads
+    as still, moves all of them (a 0.5 m/s glide: 21 px). inf when the first frame's tracks are lost
     (under ``START_DISPARITY_MIN_TRACKS`` left: too fast to follow); None when the images cannot tell (no images,
     under two frames in the span, too few corners in the first frame, or it does not decode)."""
     from frontend.tracking import shi_tomasi_corners
