@@ -28,10 +28,11 @@ STILL_BLOCK_S = 0.1              # still detection: the IMU is averaged over blo
 STILL_GYRO_STD_RAD_S = 0.02      # … still while the block means of the gyro vary by less than this (std, per axis)
 STILL_ACCEL_STD_M_S2 = 0.25      # … and those of the accelerometer by less than this
 # (EuRoC V1_01 idling: ≤ 0.007 rad/s and ≤ 0.10 m/s²; in flight ≥ 0.035 rad/s or ≥ 0.5 m/s² over 1 s windows)
-STILL_GYRO_MEAN_RAD_S = 0.1      # … and the gyro's mean over the window is under this (norm): a still body's mean
-                                 #   gyro is its bias (EuRoC's ADIS16448: a few mrad/s), while a steady turn has
-                                 #   steady block means too and passes the spread tests (0.3 rad/s at 0.3 s windows);
-                                 #   the same bound as still_start's "does not look still" warning
+STILL_GYRO_MEAN_RAD_S = 0.2      # … and the gyro's mean over the window is under this (norm): a still body's mean
+                                 #   gyro is its bias, while a steady turn has steady block means too and passes the
+                                 #   spread tests (0.3 rad/s at 0.3 s windows). Above the zero-rate offsets of the
+                                 #   MEMS IMUs robots carry uncalibrated (±5 °/s per axis for the ICM-20948 and
+                                 #   MPU-9250: a norm up to 0.15 rad/s; EuRoC's ADIS16448: a few mrad/s)
 
 
 def still_duration_s(samples: ImuSamples, t_ns: int, window_s: float = 1.0, max_s: float = 10.0) -> float:
@@ -87,7 +88,7 @@ def still_start(samples: ImuSamples, t_ns: int, still_s: float = 1.0, gravity_m_
     n = np.linalg.norm(f)
     if n < 1e-6:
         raise BackendError("mean specific force over the still interval is zero: cannot find gravity")
-    if abs(n - gravity_m_s2) > 0.5 or np.linalg.norm(g) > STILL_GYRO_MEAN_RAD_S:
+    if abs(n - gravity_m_s2) > 0.5 or np.linalg.norm(g) > 0.1:
         log.warning("still start: the first %.1f s do not look still (|f| = %.2f m/s²); roll/pitch may be off",
                     still_s, n)
     R = rotation_between(f / n, np.array([0.0, 0.0, 1.0]))  # R_world_body: body "up" → world z

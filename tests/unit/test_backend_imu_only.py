@@ -72,8 +72,8 @@ def test_still_duration_is_found_from_the_imu(still_s: float, window_s: float):
 
 def test_a_steady_turn_is_not_still():
     """A constant 0.3 rad/s yaw with no other motion: every block mean is the same, so the spread tests alone call
-    it still; its gyro mean (the norm, above STILL_GYRO_MEAN_RAD_S) does not. A still body with a 0.05 rad/s gyro
-    bias stays still."""
+    it still; its gyro mean (the norm, above STILL_GYRO_MEAN_RAD_S) does not. A still body with a gyro bias of
+    0.05 rad/s (about 3 °/s, within a MEMS IMU's zero-rate offset) stays still."""
     from backend.imu_only import still_duration_s
     t = np.arange(0, int(3e9) + 1, 5_000_000, dtype=np.int64)
     rng = np.random.default_rng(3)
