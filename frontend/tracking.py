@@ -140,9 +140,7 @@ class KltTracker:
         if not self.config.seeds_at_keypoints(mask is not None) and len(ids) < self.config.max_tracks:
             seeds = shi_tomasi_corners(img, mask, 2 * self.config.max_tracks, self.config.min_distance_px,
                                        self.config.corner_block_px)
-        elif mask is not None and len(seeds):      # keypoints found under a wider mask start tracks in this one only
-            seeds = seeds[in_mask(seeds, np.asarray(mask, bool))]
-        ids, pts = self._seed(ids, pts, seeds, (h, w))
+        ids, pts = self._seed(ids, pts, seeds, (h, w), mask)
         out = np.concatenate([out, np.zeros(len(ids) - len(out), np.int32)])    # new tracks start inside the mask
         self._prev, self._ids, self._pts, self._out = img, ids, pts, out
         return ids.copy(), pts.astype(np.float64)
@@ -188,12 +186,17 @@ class KltTracker:
                 ok[idx[inl.ravel() == 0]] = False
         return self._ids[ok], p1[ok], self._out[ok]
 
-    def _seed(self, ids: np.ndarray, pts: np.ndarray, kp: np.ndarray, hw: tuple[int, int]):
+    def _seed(self, ids: np.ndarray, pts: np.ndarray, kp: np.ndarray, hw: tuple[int, int],
+              mask: Optional[np.ndarray] = None):
+        """New tracks at the seeds ``kp`` (K,2), strongest first: inside ``mask`` (keypoints found under a wider
+        mask start tracks in this one only), inside the border, where the lens stretches little, spaced."""
         cfg = self.config
         room = cfg.max_tracks - len(ids)
         if room <= 0 or len(kp) == 0:
             return ids, pts
         h, w = hw
+        if mask is not None:
+            kp = kp[in_mask(kp, np.asarray(mask, bool))]
         kp = kp[self._inside(kp, hw)]
         kp = kp[self.stretch(kp) <= cfg.max_seed_stretch]
         occupied = np.zeros((h, w), np.uint8)
