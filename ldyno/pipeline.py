@@ -926,10 +926,11 @@ def start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int):
         return still(max(span_s, 0.0)), "still"
     if still_s < min(MIN_STILL_S, span_s) - 1e-9:
         return motion_start_state(seq, cfg, samples, int(t0_ns)), "motion"
-    disparity = start_disparity_px(seq, cfg, int(t0_ns), min(still_s, cfg.vio.still_s))
+    check_s = min(still_s, cfg.vio.still_s)            # the images are asked about the still start's first second
+    disparity = start_disparity_px(seq, cfg, int(t0_ns), check_s)
     if disparity is not None and disparity > cfg.init_still_max_disparity_px:
         why = (f"the IMU reads still for {still_s:.1f} s from {t0_ns} but the images move {disparity:.1f} px in its "
-               f"first {min(still_s, cfg.vio.still_s):.1f} s (more than init_still_max_disparity_px "
+               f"first {check_s:.1f} s (more than init_still_max_disparity_px "
                f"{cfg.init_still_max_disparity_px:g}: a constant-velocity start?)")
         log.info("%s: the moving start instead", why)
         return motion_start_state(seq, cfg, samples, int(t0_ns), why=why), "motion"
@@ -940,49 +941,53 @@ START_DISPARITY_MIN_TRACKS = 20   # start_disparity_px: fewer tracks at the firs
 
 
 def start_disparity_px(seq: Sequence, cfg: RunConfig, t0_ns: int, span_s: float) -> Optional[float]:
-    """How far the images move over ``[t0_ns, t0_ns + span_s]`` (frame times on the IMU clock): Shi–Tomasi corners
-    of the first frame there (the whole image) followed frame to frame by pyramidal Lucas–Kanade; per frame the lower
-    quartile of the tracks' distance (px) from where they started; the largest over the frames. A still camera
-    stays at about a pixel (0.8–1.3 px over the first second of the real V1_01 start and its replays) whatever moves
-    in front of it on up to three quarters of the tracks; a camera moving at constant velocity, which the IMU reads
-    as still, moves all of them (a 0.5 m/s glide: 21 px). inf when the first frame's tracks are lost
-    (under ``START_DISPARITY_MIN_TRACKS`` left: too fast to follow); None when the images cannot tell (no images,
-    under two frames in the span, too few corners in the first frame, or it does not decode)."""
-    from frontend.tracking import shi_tomasi_corners
-    images = seq.images
-    if images is None:
+    """How far the images move over ``[t0_ns, t0_ns + span_s]`` (frame times on the IMU clock): the tracks that
+    :func:`start_tracks` starts on the first decoded frame there, followed through the others; per frame the lower
+    quartile of their distance (px) from where they started; the largest over the frames. A still camera stays at
+    about a pixel (0.8–1.3 px over the first second of the real V1_01 start and its replays) whatever moves in front
+    of it on up to three quarters of the tracks; a camera moving at constant velocity, which the IMU reads as still,
+    moves all of them (a 0.5 m/s glide: 21 px). inf when the first frame's tracks are lost (under
+    ``START_DISPARITY_MIN_TRACKS`` left: too fast to follow); None when the images cannot tell (no images, under two
+    decoded frames in the span, or too few tracks on the first)."""
+    if seq.images is None:
         return None
-    t_all = frame_times_imu(images.t_ns, cfg, seq)
+    t_all = frame_times_imu(seq.images.t_ns, cfg, seq)
     idx = np.nonzero((t_all >= t0_ns) & (t_all <= t0_ns + int(round(span_s * 1e9))))[0]
-    if len(idx) < 2:
-        return None
-    try:
-        prev = images.load(int(idx[0]))
-    except InputError:
-        if cfg.strict:
-            raise
-        return None
-    p0 = shi_tomasi_corners(prev, None, 200, 15.0)
-    if len(p0) < START_DISPARITY_MIN_TRACKS:
-        return None
-    start, pts = p0.copy(), p0.reshape(-1, 1, 2)
-    lk = dict(winSize=(21, 21), maxLevel=3,
-              criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
-    worst = 0.0
-    for k in idx[1:]:
+    start, worst = None, None
+    for _, ids, pts in start_tracks(seq, cfg, idx, reseed=False):
+        if start is None:
+            if len(ids) < START_DISPARITY_MIN_TRACKS:
+                return None
+            start = (ids, pts)
+            continue
+        _, a, b = np.intersect1d(start[0], ids, assume_unique=True, return_indices=True)
+        if len(a) < START_DISPARITY_MIN_TRACKS:
+            return float("inf")
+        d = float(np.percentile(np.linalg.norm(pts[b] - start[1][a], axis=1), 25))
+        worst = d if worst is None else max(worst, d)
+    return worst
+
+
+def start_tracks(seq: Sequence, cfg: RunConfig, idx: np.ndarray, reseed: bool):
+    """KLT tracks over the frames ``idx`` at the start (the moving start's alignment, the still start's image test):
+    Shi–Tomasi corners of the whole image (300, 15 px apart) start up to 200 tracks, on every frame (``reseed``) or
+    on the first decoded one only. Yields (frame index, track ids (M,), points (M,2) px) of each decoded frame; one
+    that does not decode is left out (an error with ``strict``)."""
+    from frontend.tracking import KltTracker, shi_tomasi_corners
+    cam = seq.camera
+    tracker = KltTracker(KltConfig(max_tracks=200, min_distance_px=15.0), cam.undistort_points, float(cam.K[0, 0]))
+    no_seeds = np.zeros((0, 2), np.float32)
+    started = False
+    for k in idx:
         try:
-            img = images.load(int(k))
+            img = seq.images.load(int(k))
         except InputError:
             if cfg.strict:
                 raise
-            continue                    # an undecodable frame: the next one is followed from the last decoded
-        nxt, st, _ = cv2.calcOpticalFlowPyrLK(prev, img, pts, None, **lk)
-        ok = (st.ravel() == 1) & np.all(np.isfinite(nxt.reshape(-1, 2)), axis=1)
-        start, pts, prev = start[ok], nxt[ok], img
-        if len(pts) < START_DISPARITY_MIN_TRACKS:
-            return float("inf")
-        worst = max(worst, float(np.percentile(np.linalg.norm(pts.reshape(-1, 2) - start, axis=1), 25)))
-    return worst
+            continue                    # an undecodable frame: the tracks go on from the last decoded one
+        ids, pts = tracker.step(img, shi_tomasi_corners(img, None, 300, 15.0) if reseed or not started else no_seeds)
+        started = True
+        yield int(k), ids, pts
 
 
 def motion_start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int, asked: bool = False,
@@ -993,7 +998,6 @@ def motion_start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int, asked
     requested with ``--init motion``, not chosen by ``auto``; ``why``: why ``auto`` chose it, for the message;
     default: no still start in the IMU)."""
     from backend.vi_init import MotionInitError, motion_start
-    from frontend.tracking import KltTracker, shi_tomasi_corners
     from ldyno.proxies import imu_noise_of
     mcfg = cfg.motion_init
     hint = ("start at a still frame (--first-frame), or pass --init groundtruth (an evaluation aid) or --init still "
@@ -1001,20 +1005,12 @@ def motion_start_state(seq: Sequence, cfg: RunConfig, samples, t0_ns: int, asked
     if seq.images is None:
         raise InputError(f"no still start in the IMU from {t0_ns} and no images for a visual-inertial start; {hint}",
                          seq.path)
-    images, cam = seq.images, seq.camera
-    t_all = frame_times_imu(images.t_ns, cfg, seq)
+    cam = seq.camera
+    t_all = frame_times_imu(seq.images.t_ns, cfg, seq)
     idx = np.nonzero((t_all >= t0_ns) & (t_all <= t0_ns + int(mcfg.window_s * 1e9)))[0]
     idx = idx[t_all[idx] <= samples.t_ns[-1]]
-    tracker = KltTracker(KltConfig(max_tracks=200, min_distance_px=15.0), cam.undistort_points, float(cam.K[0, 0]))
     t_used, tracks = [], []
-    for k in idx:
-        try:
-            img = images.load(int(k))
-        except InputError:
-            if cfg.strict:
-                raise
-            continue                    # an undecodable frame: the alignment goes on without it
-        ids, pts = tracker.step(img, shi_tomasi_corners(img, None, 300, 15.0))
+    for k, ids, pts in start_tracks(seq, cfg, idx, reseed=True):    # an undecodable frame is left out
         t_used.append(int(t_all[k]))
         tracks.append((ids, cam.undistort_points(pts) if len(pts) else pts))
     try:
