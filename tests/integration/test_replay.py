@@ -52,19 +52,28 @@ def test_replay_keeps_the_real_imu_and_moves_the_flight_rigidly(replay: Path, eu
     assert yaml.safe_load((replay / "synth.yaml").read_text())["fit"]["room_m"] == [8.0, 6.0, 3.0]   # the default
 
 
-def _stretched_flight(src: Path, dst: Path, k: float) -> Path:
-    """The slice with its ground-truth flight stretched ×k in x and y about the start (positions and velocities;
-    the IMU no longer agrees with it, which rendering does not read): a flight far larger than the default room."""
+def _with_groundtruth(src: Path, dst: Path, edit) -> Path:
+    """The slice copied to ``dst`` with its ground truth's values edited in place: ``edit(t_ns (N,), values (N,16))``
+    (position, quaternion, velocity, biases; the timestamps and the IMU stay)."""
     import shutil
     shutil.copytree(src, dst)
     f = dst / "mav0/state_groundtruth_estimate0/data.csv"
     header, *rows = f.read_text().splitlines()
+    t = np.array([int(r.split(",")[0]) for r in rows], np.int64)
     v = np.array([[float(x) for x in r.split(",")[1:]] for r in rows])
-    v[:, :2] = v[0, :2] + k * (v[:, :2] - v[0, :2])
-    v[:, 7:9] *= k
+    edit(t, v)
     f.write_text("\n".join([header] + [",".join([r.split(",")[0]] + [repr(float(x)) for x in row])
                                         for r, row in zip(rows, v)]) + "\n")
     return dst
+
+
+def _stretched_flight(src: Path, dst: Path, k: float) -> Path:
+    """The slice with its ground-truth flight stretched ×k in x and y about the start (positions and velocities;
+    the IMU no longer agrees with it, which rendering does not read): a flight far larger than the default room."""
+    def stretch(t, v):
+        v[:, :2] = v[0, :2] + k * (v[:, :2] - v[0, :2])
+        v[:, 7:9] *= k
+    return _with_groundtruth(src, dst, stretch)
 
 
 def test_a_flight_larger_than_the_room_gets_a_larger_room(euroc_micro: Path, tmp_path: Path):
@@ -216,23 +225,16 @@ def _gliding_start(src: Path, dst: Path, v_xyz) -> Path:
     """The slice with its ground truth turned into a straight glide at the constant velocity ``v_xyz`` (m/s, from the
     first ground-truth position; orientations and biases kept). The IMU is unchanged: it reads the MAV idling on
     the ground, which is what an IMU reads at constant velocity too (no acceleration, no turn)."""
-    import shutil
-    shutil.copytree(src, dst)
-    f = dst / "mav0/state_groundtruth_estimate0/data.csv"
-    header, *rows = f.read_text().splitlines()
-    t = np.array([int(r.split(",")[0]) for r in rows], np.int64)
-    x = np.array([[float(c) for c in r.split(",")[1:]] for r in rows])
-    x[:, 0:3] = x[0, 0:3] + np.outer((t - t[0]) * 1e-9, v_xyz)
-    x[:, 7:10] = v_xyz
-    f.write_text("\n".join([header] + [",".join([str(ti)] + [repr(float(c)) for c in row])
-                                        for ti, row in zip(t.tolist(), x)]) + "\n")
-    return dst
+    def glide(t, v):
+        v[:, 0:3] = v[0, 0:3] + np.outer((t - t[0]) * 1e-9, v_xyz)
+        v[:, 7:10] = v_xyz
+    return _with_groundtruth(src, dst, glide)
 
 
 def test_a_constant_velocity_start_is_not_taken_as_still(euroc_micro: Path, replay: Path, tmp_path: Path):
     """init auto asks the images before it takes a still start from the IMU. A 0.5 m/s glide rendered along the
     slice's idling IMU (3 s): the IMU reads still for 5.2 s, but the tracks of the first second move (lower quartile
-    measured 21 px; the still replay's first second about 1 px), so the still start is refused. The moving start
+    measured 21 px; the still replay's first second about 1 px, 1.3 px in this test's 12 s replay), so the still start is refused. The moving start
     cannot tell a constant velocity either (no acceleration: measured velocity sigma 0.79 m/s), so the run stops
     with a clear error (exit 2) that says why and names --init groundtruth, and writes nothing. Taking the start as
     still anyway (--init still, what auto did before) runs 1.09 m off in 3 s (measured; the true start 0.011 m)."""
