@@ -336,7 +336,7 @@ class _MaskMaker:
             self.scorer = AttentionScorer.from_checkpoint(ckpt, threads=cfg.threads,
                                                           smoothing=cfg.attention_smoothing,
                                                           min_frames=cfg.attention_min_frames,
-                                                          neighbour_min=cfg.attention_neighbour_min)
+                                                          neighbour_min=cfg.attention_neighbour_min, trace=True)
             self.grid = self.scorer.grid_for(image_hw)   # the checkpoint's grid, or another on another aspect
         if cfg.mask == "oracle" and not seq.images.has_dynamic_mask:
             raise InputError("mask 'oracle' needs cam0/dynamic_mask/ (written by `ldyno-vio synth`)", seq.path)

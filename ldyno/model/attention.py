@@ -57,7 +57,9 @@ class AttentionNet(nn.Module):
 
     def _position(self, m: int, n: int) -> torch.Tensor:
         """(M·N, C) position encoding of an M×N grid: the trained grid's buffer, or the same formula (rows and
-        columns each spanning [0, π)) on another grid."""
+        columns each spanning [0, π)) on another grid. Traced (``inference._traced``), ``m`` and ``n`` are
+        0-dim tensors: taken as ints, the encoding is the eager one, a constant of the trace at its size."""
+        m, n = int(m), int(n)
         if (m, n) == self._grid:
             return self.pos
         key = (m, n, self.pos.device)      # the device too: the module may have moved since

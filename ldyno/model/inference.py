@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import time
+import warnings
 from collections import deque
 from contextlib import contextmanager
 from pathlib import Path
@@ -95,17 +96,63 @@ class ScoreFilter:
         return out
 
 
+class _Encode(torch.nn.Module):
+    """``LdynoNet.features.encode`` as a module of its own (to be traced). img (B, 1, H, W) → (B, c, H/4, W/4)."""
+
+    def __init__(self, net: LdynoNet):
+        super().__init__()
+        self.net = net
+
+    def forward(self, img: torch.Tensor) -> torch.Tensor:
+        return self.net.features.encode(img)
+
+
+class _Scores(torch.nn.Module):
+    """The attention scores of an encoded pair, as ``LdynoNet.attend_encoded`` computes them (its descriptor, which
+    only PoseNet reads, left out). f0, f1 (B, c, H/4, W/4) → scores (B, M, N)."""
+
+    def __init__(self, net: LdynoNet):
+        super().__init__()
+        self.net = net
+
+    def forward(self, f0: torch.Tensor, f1: torch.Tensor) -> torch.Tensor:
+        feat = self.net.features.fuse_pair(f0, f1)
+        b, _, m, n = feat.shape
+        logits, _ = self.net.attention.logits(feat)
+        return torch.softmax(logits, dim=-1).view(b, m, n)
+
+
+def _traced(net: LdynoNet, img: torch.Tensor) -> tuple[torch.jit.ScriptModule, torch.jit.ScriptModule]:
+    """(encode, scores) of ``net`` traced with TorchScript at ``img``'s size (B, 1, H, W): the same kernels on the
+    same inputs as the eager modules (the same numbers, bit for bit; tests/unit/test_model.py), but each call runs in
+    C++ with the GIL released. Eager, every one of the forward pass's ~100 operators takes the GIL back, and beside
+    the run's other busy thread that tripled a pass (6.6 → 38 ms wall; traced 12 ms). Traced per input size: the
+    grid, and with it the position encoding, is fixed in the trace. torch 2.13 marks ``torch.jit.trace`` deprecated
+    (for ``torch.compile`` / ``torch.export``, which compile C++ at the first call or run in Python again); it works
+    as before, and that warning is not passed on to users."""
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore", torch.jit.TracerWarning)   # the grid-size test: constant at this size
+        warnings.filterwarnings("ignore", r".*torch\.jit\.trace", DeprecationWarning)
+        enc = torch.jit.trace(_Encode(net).eval(), (img,), check_trace=False)
+        f = enc(img)
+        return enc, torch.jit.trace(_Scores(net).eval(), (f, f), check_trace=False)
+
+
 class AttentionScorer:
     """Score grids from a trained LdynoNet (FeatureNet + AttentionNet only; PoseNet is not run).
 
     ``smoothing`` / ``min_frames`` / ``neighbour_min``: the :class:`ScoreFilter` applied across consecutive calls
     (defaults: none). :meth:`score_frame` feeds a sequence frame by frame and pairs each frame with the one ``pair_gap``
-    frames before it (the model's config). Call :meth:`reset` between sequences.
+    frames before it (the model's config). Call :meth:`reset` between sequences. ``trace``: run the network traced
+    with TorchScript (:func:`_traced`; the same scores, bit for bit, with the GIL released during each pass: what
+    ``run`` uses); the model's weights must not change after the first call then.
     """
 
     def __init__(self, model: LdynoNet, *, device: str = "cpu", threads: int | None = None, smoothing: float = 0.0,
-                 min_frames: int = 1, neighbour_min: float = 0.0, source: str = "model"):
+                 min_frames: int = 1, neighbour_min: float = 0.0, source: str = "model", trace: bool = False):
         self.filter = ScoreFilter(smoothing, min_frames, neighbour_min, source)
+        self.trace = trace
+        self._nets: dict = {}            # input (H, W) → traced (encode, scores), with trace
         self.model = model.to(device).eval()
         self.config: ModelConfig = model.cfg
         self.device = torch.device(device)
@@ -117,12 +164,13 @@ class AttentionScorer:
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: str = "cpu", threads: int | None = None,
                         smoothing: float = 0.0, min_frames: int = 1, neighbour_min: float = 0.0,
-                        expected: ModelConfig | None = None) -> "AttentionScorer":
+                        expected: ModelConfig | None = None, trace: bool = False) -> "AttentionScorer":
         """Load ``path`` (InputError when missing / not a checkpoint / weights that do not fit / a model config
         other than ``expected``, naming the differing keys)."""
         ckpt = load_checkpoint(path)
         return cls(model_from_checkpoint(ckpt, path, expected), device=device, threads=threads,
-                   smoothing=smoothing, min_frames=min_frames, neighbour_min=neighbour_min, source=str(path))
+                   smoothing=smoothing, min_frames=min_frames, neighbour_min=neighbour_min, source=str(path),
+                   trace=trace)
 
     @property
     def grid_shape(self) -> tuple[int, int]:
@@ -161,10 +209,22 @@ class AttentionScorer:
         self._check_same_size(prev, img)
         small = resize_frame(img, *self._input_size(img))
         with self._torch_threads():
-            enc = self.model.features.encode(self._tensor(small))
-            s, _, _ = self.model.attend_encoded(enc if prev_enc is None else prev_enc, enc)
+            x = self._tensor(small)
+            encode, scores = self._networks(x)
+            enc = encode(x)
+            s = scores(enc if prev_enc is None else prev_enc, enc)
         self._history.append((img, enc))
         return self.filter(s[0].double().cpu().numpy())
+
+    def _networks(self, x: torch.Tensor):
+        """(encode, scores) callables for the network input ``x`` (1, 1, H, W): traced (one trace per input size)
+        with ``trace``, else the eager modules."""
+        if not self.trace:
+            return self.model.features.encode, lambda f0, f1: self.model.attend_encoded(f0, f1)[0]
+        key = tuple(x.shape[-2:])
+        if key not in self._nets:
+            self._nets[key] = _traced(self.model, x)
+        return self._nets[key]
 
     def _check(self, img: np.ndarray, name: str) -> None:
         if not isinstance(img, np.ndarray) or img.dtype != np.uint8 or img.ndim != 2:
@@ -186,8 +246,9 @@ class AttentionScorer:
         self._check_same_size(prev_img, img)
         size = self._input_size(img)
         with self._torch_threads():    # each image encoded on its own, as score_frame does: the same numbers
-            enc0, enc1 = (self.model.features.encode(self._tensor(resize_frame(i, *size))) for i in (prev_img, img))
-            s, _, _ = self.model.attend_encoded(enc0, enc1)
+            x0, x1 = (self._tensor(resize_frame(i, *size)) for i in (prev_img, img))
+            encode, scores = self._networks(x1)
+            s = scores(encode(x0), encode(x1))
         return self.filter(s[0].double().cpu().numpy())
 
     def _tensor(self, small: np.ndarray) -> torch.Tensor:
@@ -217,8 +278,8 @@ def benchmark(threads: int = 1, n: int = 50, checkpoint: str | Path | None = Non
     ``run`` pays per frame: one encoder pass, then the pair's fusion and attention), on ``threads`` CPU threads, for
     random ``frame_hw`` frames; the default model config when ``checkpoint`` is None (same cost as trained)."""
     torch.manual_seed(seed)
-    scorer = (AttentionScorer.from_checkpoint(checkpoint, threads=threads) if checkpoint is not None
-              else AttentionScorer(LdynoNet(ModelConfig()), threads=threads))
+    scorer = (AttentionScorer.from_checkpoint(checkpoint, threads=threads, trace=True) if checkpoint is not None
+              else AttentionScorer(LdynoNet(ModelConfig()), threads=threads, trace=True))
     rng = np.random.default_rng(seed)
     frames = [rng.integers(0, 256, frame_hw, dtype=np.uint8) for _ in range(2)]
     times = []

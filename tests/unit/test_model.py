@@ -367,3 +367,25 @@ def test_pose_only_parameters_are_the_ones_logits_do_not_reach():
     out = model(torch.rand(2, 3, TINY.input_height, TINY.input_width))
     out.pose.square().sum().backward()
     assert all(p.grad is not None for p in model.pose_only_parameters())
+
+
+def test_the_traced_network_gives_the_eager_scores_bit_for_bit():
+    """``trace=True`` (what ``run`` uses: TorchScript, the GIL released during each pass) scores a sequence
+    exactly as the eager modules do, at the trained input size and at another aspect ratio (another grid, whose
+    position encoding the trace takes from the eager cache as a constant), one trace per input size."""
+    torch.manual_seed(0)
+    model = LdynoNet(ModelConfig())
+    rng = np.random.default_rng(7)
+    frames = [rng.integers(0, 256, (480, 752), dtype=np.uint8) for _ in range(4)]
+    kitti = [rng.integers(0, 256, (376, 1241), dtype=np.uint8) for _ in range(2)]
+    eager = AttentionScorer(model, min_frames=2, neighbour_min=0.5)
+    traced = AttentionScorer(model, min_frames=2, neighbour_min=0.5, trace=True)
+    for f in frames:
+        np.testing.assert_array_equal(traced.score_frame(f), eager.score_frame(f))
+    s = traced.scores(*kitti)
+    assert s.shape == (10, 34)
+    np.testing.assert_array_equal(s, eager.scores(*kitti))
+    assert sorted(traced._nets) == [(160, 544), (240, 384)] and not eager._nets
+    # the traced modules are TorchScript, not the eager ones under another name
+    enc, sc = traced._nets[(240, 384)]
+    assert isinstance(enc, torch.jit.ScriptModule) and isinstance(sc, torch.jit.ScriptModule)
