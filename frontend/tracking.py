@@ -34,9 +34,28 @@ def shi_tomasi_corners(img: np.ndarray, mask: Optional[np.ndarray], max_corners:
     """Up to ``max_corners`` Shi–Tomasi corners (K,2) float32 of ``img`` (uint8 H×W) inside ``mask`` (bool H×W,
     None = all), strongest first, at least ``min_distance_px`` apart (quality level 0.01; the structure tensor
     summed over ``block_px`` × ``block_px`` pixels)."""
-    m = None if mask is None else np.asarray(mask, bool).astype(np.uint8)
+    x0 = y0 = 0
+    m = None
+    if mask is not None:
+        # Only the mask's bounding box, widened by the pixels a corner's score and its 3×3 non-maximum test reach
+        # into (the block's half plus the 3×3 Sobel and the 3×3 dilation): OpenCV's scores, threshold (quality ×
+        # the best score under the mask), ranking and spacing are then those of the whole image, at a fraction of
+        # the cost (the minimum-eigenvalue map of the whole frame is most of it: ~12 ms at 752×480 here).
+        m = np.asarray(mask, bool)
+        rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+        if len(rows) == 0:
+            return np.zeros((0, 2), np.float32)
+        pad = int(block_px) // 2 + 2
+        y0, x0 = max(int(rows[0]) - pad, 0), max(int(cols[0]) - pad, 0)
+        y1, x1 = min(int(rows[-1]) + pad + 1, m.shape[0]), min(int(cols[-1]) + pad + 1, m.shape[1])
+        img, m = img[y0:y1, x0:x1], m[y0:y1, x0:x1].astype(np.uint8)
     c = cv2.goodFeaturesToTrack(img, int(max_corners), 0.01, float(min_distance_px), mask=m, blockSize=int(block_px))
-    return np.zeros((0, 2), np.float32) if c is None else c.reshape(-1, 2)
+    if c is None:
+        return np.zeros((0, 2), np.float32)
+    c = c.reshape(-1, 2)
+    if x0 or y0:
+        c += np.array([x0, y0], np.float32)
+    return c
 
 
 @dataclass(frozen=True)

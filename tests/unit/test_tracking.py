@@ -208,3 +208,37 @@ def test_corner_seeds_use_the_configured_block_size():
     for bad in (2, 4, 3.0):
         with pytest.raises(FrontendError, match="corner_block_px"):
             KltConfig(corner_block_px=bad)
+
+
+def test_corners_in_a_mask_are_opencvs_on_the_whole_image():
+    """``shi_tomasi_corners`` looks only at the mask's bounding box (plus the pixels a corner's score and its
+    non-maximum test reach into); the corners, their order and their spacing are OpenCV's on the whole image, for
+    masks of scattered cells, masks that touch the border, a few pixels, a noise mask, and an empty one."""
+    from frontend.tracking import shi_tomasi_corners
+    img = _texture(9, (240, 320))
+    rng = np.random.default_rng(2)
+    masks = []
+    cells = np.zeros((240, 320), bool)
+    for i in range(0, 240, 20):
+        for j in range(0, 320, 20):
+            if rng.random() < 0.25:
+                cells[i:i + 20, j:j + 20] = True
+    masks.append(cells)
+    edge = np.zeros((240, 320), bool)
+    edge[0:60, 250:320] = True                     # the top-right corner of the frame
+    masks.append(edge)
+    tiny = np.zeros((240, 320), bool)
+    tiny[100:103, 50:54] = True
+    masks.append(tiny)
+    masks.append(rng.random((240, 320)) < 0.5)
+    for mask in masks:
+        for block in (3, 7):
+            got = shi_tomasi_corners(img, mask, 60, 15.0, block)
+            want = cv2.goodFeaturesToTrack(img, 60, 0.01, 15.0, mask=mask.astype(np.uint8), blockSize=block)
+            want = np.zeros((0, 2), np.float32) if want is None else want.reshape(-1, 2)
+            assert len(got) > 0 or mask is tiny
+            np.testing.assert_array_equal(got, want)
+    assert shi_tomasi_corners(img, np.zeros((240, 320), bool), 60, 15.0).shape == (0, 2)
+    x = img.copy()
+    x[:] = 0                                      # no texture: no corner anywhere
+    assert shi_tomasi_corners(x, cells, 60, 15.0).shape == (0, 2)
