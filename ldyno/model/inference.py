@@ -108,18 +108,16 @@ class _Encode(torch.nn.Module):
 
 
 class _Scores(torch.nn.Module):
-    """The attention scores of an encoded pair, as ``LdynoNet.attend_encoded`` computes them (its descriptor, which
-    only PoseNet reads, left out). f0, f1 (B, c, H/4, W/4) → scores (B, M, N)."""
+    """The attention scores of an encoded pair: ``LdynoNet.attend_encoded``'s first output (to be traced; the
+    descriptor it also computes, which only PoseNet reads, is not an output of the trace). f0, f1 (B, c, H/4, W/4)
+    → scores (B, M, N)."""
 
     def __init__(self, net: LdynoNet):
         super().__init__()
         self.net = net
 
     def forward(self, f0: torch.Tensor, f1: torch.Tensor) -> torch.Tensor:
-        feat = self.net.features.fuse_pair(f0, f1)
-        b, _, m, n = feat.shape
-        logits, _ = self.net.attention.logits(feat)
-        return torch.softmax(logits, dim=-1).view(b, m, n)
+        return self.net.attend_encoded(f0, f1)[0]
 
 
 def _traced(net: LdynoNet, img: torch.Tensor) -> tuple[torch.jit.ScriptModule, torch.jit.ScriptModule]:
