@@ -20,7 +20,10 @@ with enough parallax; a landmark takes at most ``landmark_max_obs`` observations
 
 Smoothers (``VioConfig.smoother``):
 - ``"windowed"`` (default): iSAM2 over a window of ``window_s`` seconds, restarted from its newest state and live
-  landmarks with priors (``window_prior``): the cost per frame stays bounded over any sequence length.
+  landmarks with priors (``window_prior``): the cost per frame stays bounded over any sequence length. A restart's
+  work is spread over three frames: the priors' marginal covariances (one joint marginal of the variables carried
+  over) at the frame that ends the window, the new iSAM2 at the next, and the old one is freed at the next frame
+  without landmark work (freeing it takes 6-12 ms).
 - ``"isam2"``: iSAM2 over the whole trajectory, no marginalisation (cost grows with the sequence).
 - ``"fixed_lag"``: GTSAM ``IncrementalFixedLagSmoother`` with lag ``lag_s``; states that leave the
   window keep their last smoothed value. Less accurate here: the direction factor is very nonlinear at
@@ -85,6 +88,11 @@ class VioConfig:
                                           #   kept) | "diagonal" (each variable's marginal covariance on its own).
                                           #   Validation replays 200-204, learned mask (session 34): joint
                                           #   0.068/0.070/0.048/0.065/0.077 vs diagonal 0.066/0.067/0.066/0.064/0.080
+    window_marginals: str = "joint"       # windowed, diagonal prior: the marginal covariances of the variables carried
+                                          #   over: "joint" (the diagonal blocks of one joint marginal of them all:
+                                          #   2-12 ms a restart on the V1_01 replay) | "each" (GTSAM's
+                                          #   marginalCovariance per variable, as before session 39: the same
+                                          #   covariances to ~1e-10 relative, 10-250 ms a restart)
     factorization: str = "CHOLESKY"       # iSAM2 factorisation: "CHOLESKY" (half the time of QR per frame on the
                                           #   validation replay, same trajectory, no reset there) or "QR" (more
                                           #   robust on near-singular systems; a failure restarts the window)
@@ -189,6 +197,8 @@ class VioConfig:
                                f"got {self.robust_kernel!r}")
         if self.smoother not in ("windowed", "isam2", "fixed_lag"):
             raise BackendError(f"VioConfig.smoother must be 'windowed', 'isam2' or 'fixed_lag', got {self.smoother!r}")
+        if self.window_marginals not in ("joint", "each"):
+            raise BackendError(f"VioConfig.window_marginals must be 'joint' or 'each', got {self.window_marginals!r}")
         if self.window_prior not in ("joint", "diagonal"):
             raise BackendError(f"VioConfig.window_prior must be 'joint' or 'diagonal', got {self.window_prior!r}")
         if not self.window_s > 0:
@@ -267,6 +277,15 @@ class VioSmoother:
         self._imu_a = np.zeros((0, 3))
         self._t: list[int] = []               # state times, index = state number
         self._done: dict[int, tuple] = {}     # state number → (pose 4×4, v, bg, ba) once it left the window
+        self._done_values: list[tuple] = []   # (first, end, gtsam.Values): states first..end-1 left a window with
+                                              #   these last smoothed values (read out when the estimate is asked for)
+        self._retired: list = []              # (state number, old window): freed at the next frame without landmark
+                                              #   work (freeing an 8 s iSAM2 takes 6-12 ms: not on top of a restart or
+                                              #   a keyframe), or landmark_every + 2 frames later at the latest
+        self._pending: tuple | None = None    # (state number, ts, nav, bias, open): a new window that open() starts
+                                              #   at the next frame. A restart's marginals are taken at the frame that
+                                              #   ends a window, its priors and new iSAM2 are built at the next (its
+                                              #   work split over two frames; the same windows, the same values)
         self._oldest = 0                      # first state number still inside the window
         self._t0_ns = 0                       # time origin of the smoother's float timestamps
         self._last: tuple | None = None       # latest (NavState, bias) estimate of the newest state
@@ -347,6 +366,7 @@ class VioSmoother:
         t_prev = self._t[-1]
         if t_ns <= t_prev:
             raise BackendError(f"frame time {t_ns} is not after the previous frame {t_prev}")
+        opened = self._open_pending_window()
         k = len(self._t)
         x_prev, b_prev = self._last
         self._pim.resetIntegrationAndSetBias(b_prev)
@@ -405,9 +425,12 @@ class VioSmoother:
         else:
             if self.config.smoother == "windowed" and ts - self._window_t0 >= self.config.window_s:
                 try:
-                    self._rewindow(k, nav, b, ts)
+                    self._pending = self._rewindow(k, nav, b, ts)
                 except RuntimeError as exc:
                     nav, b = self._recover(k, nav, b, ts, exc)
+        if self._retired and not opened and self._pending is None and (
+                n_lm == 0 or k - self._retired[0][0] > self.config.landmark_every + 1):
+            self._retired.clear()
         self._last = (nav, b)
         self._lm_point.clear()               # landmark positions are re-read from the smoother when next needed
         self._newest[k] = (nav.pose().matrix(), nav.velocity(), b.gyroscope(), b.accelerometer())
@@ -425,6 +448,14 @@ class VioSmoother:
 
     def estimate(self) -> NavStateArrays:
         """All states so far: smoothed values inside the window, last smoothed values before it."""
+        self._open_pending_window()
+        for first, end, vals in self._done_values:
+            for i in range(first, end):
+                if i not in self._done:
+                    pose = vals.atPose3(X(i))
+                    b = vals.atConstantBias(B(i))
+                    self._done[i] = (pose.matrix(), vals.atVector(V(i)), b.gyroscope(), b.accelerometer())
+        self._done_values.clear()
         n = len(self._t)
         T = np.zeros((n, 4, 4))
         vel = np.zeros((n, 3))
@@ -459,7 +490,8 @@ class VioSmoother:
     def _state_index(self, t_ns: int) -> int | None:
         """State number of the frame at ``t_ns`` if it is still in the smoother, else None."""
         i = bisect.bisect_left(self._t, t_ns)     # O(log n) on the list (np.searchsorted would copy it: O(n))
-        if i < len(self._t) and self._t[i] == t_ns and i >= self._oldest and i not in self._done:
+        oldest = self._oldest if self._pending is None else self._pending[0]
+        if i < len(self._t) and self._t[i] == t_ns and i >= oldest and i not in self._done:
             return i
         log.debug("two-view reference frame %d is not (or no longer) a state of the smoother", t_ns)
         return None
@@ -662,13 +694,14 @@ class VioSmoother:
             return gtsam.IncrementalFixedLagSmoother(self.config.lag_s, self._isam_params)
         return _Isam2Window(self._isam_params)
 
-    def _rewindow(self, k: int, nav: gtsam.NavState, b, ts: float) -> None:
-        """Start a new iSAM2 window at state ``k``. ``window_prior="joint"``: the old window's linearised graph is
+    def _rewindow(self, k: int, nav: gtsam.NavState, b, ts: float) -> tuple:
+        """A new iSAM2 window at state ``k``, to be opened at the next frame (``self._pending``: its last item starts
+        it; the old window must not change before). ``window_prior="joint"``: the old window's linearised graph is
         marginalised onto state ``k`` (pose, velocity, bias) and every live landmark (Schur complement, by partial
         QR elimination of everything else), and that marginal enters the new window as linear factors: the
         correlations between pose, velocity, bias and structure (what carries scale and yaw over) are kept.
         ``"diagonal"``: independent priors with each variable's own marginal covariance (correlations dropped).
-        Earlier states keep their last smoothed values."""
+        Earlier states keep their last smoothed values. The old window is left as it is."""
         sm = self._smoother
         live = [v[0] for v in self._lm.values()]
         for tid in list(self._tracks):
@@ -689,18 +722,42 @@ class VioSmoother:
                 point.insert(L(lm), est.atPoint3(L(lm)))
             priors = [gtsam.LinearContainerFactor(marginal.at(i), point) for i in range(marginal.size())
                       if marginal.at(i) is not None]
-            self._start_window(k, ts, nav, b, priors, [(lm, est.atPoint3(L(lm))) for lm in live])
-            return
+            points = [(lm, est.atPoint3(L(lm))) for lm in live]
+            return k, ts, nav, b, lambda: self._start_window(k, ts, nav, b, priors, points)
 
         def gauss(c):
             c = 0.5 * (c + c.T)
             return gtsam.noiseModel.Gaussian.Covariance(c + np.eye(len(c)) * 1e-12 * max(np.trace(c), 1e-12))
-        priors = [gtsam.PriorFactorPose3(X(k), nav.pose(), gauss(sm.marginalCovariance(X(k)))),
-                  gtsam.PriorFactorVector(V(k), nav.velocity(), gauss(sm.marginalCovariance(V(k)))),
-                  gtsam.PriorFactorConstantBias(B(k), b, gauss(sm.marginalCovariance(B(k))))]
-        points = [(lm, sm.calculateEstimatePoint3(L(lm))) for lm in live]
-        lm_priors = [gtsam.PriorFactorPoint3(L(lm), p, gauss(sm.marginalCovariance(L(lm)))) for lm, p in points]
-        self._start_window(k, ts, nav, b, priors, points, lm_priors)
+        keys = [X(k), V(k), B(k)] + [L(lm) for lm in live]
+        if self.config.window_marginals == "joint":
+            # one joint marginal of the variables carried over, its diagonal blocks: one elimination of the Bayes
+            # tree's top instead of one per variable (up to 63 at 2-3 ms each)
+            joint = sm.jointMarginalCovariance(keys)
+            cov = {key: joint.at(key, key) for key in keys}
+        else:
+            cov = {key: sm.marginalCovariance(key) for key in keys}
+
+        def open_window():
+            priors = [gtsam.PriorFactorPose3(X(k), nav.pose(), gauss(cov[X(k)])),
+                      gtsam.PriorFactorVector(V(k), nav.velocity(), gauss(cov[V(k)])),
+                      gtsam.PriorFactorConstantBias(B(k), b, gauss(cov[B(k)]))]
+            points = [(lm, sm.calculateEstimatePoint3(L(lm))) for lm in live]
+            lm_priors = [gtsam.PriorFactorPoint3(L(lm), p, gauss(cov[L(lm)])) for lm, p in points]
+            self._start_window(k, ts, nav, b, priors, points, lm_priors)
+        return k, ts, nav, b, open_window
+
+    def _open_pending_window(self) -> bool:
+        """Open the window :meth:`_rewindow` prepared at the last frame, if any (as a failure there would be, a
+        failure here is recovered at that frame's state); whether one was opened."""
+        if self._pending is None:
+            return False
+        (k, ts, nav, b, open_window), self._pending = self._pending, None
+        try:
+            open_window()
+        except RuntimeError as exc:
+            nav, b = self._last = self._recover(k, nav, b, ts, exc)
+            self._newest[k] = (nav.pose().matrix(), nav.velocity(), b.gyroscope(), b.accelerometer())
+        return True
 
     def _recover(self, k: int, x_pred: gtsam.NavState, b_prev, ts: float, exc: Exception):
         """After a failed update: a Cholesky iSAM2 window is solved again, all its factors at its linearisation
@@ -740,14 +797,18 @@ class VioSmoother:
         """A new smoother whose first state is ``k`` (value ``nav``, ``b``) with the factors ``priors`` on it, the
         live ``landmarks`` ``(landmark number, position)`` and the factors ``landmark_priors`` on them; states
         before ``k`` keep their last value (their value when newest where the old smoother cannot give one)."""
-        for i in range(self._oldest, k):
-            if i not in self._done:
-                try:
-                    nv, bi = self._read(i)
-                    self._done[i] = (nv.pose().matrix(), nv.velocity(), bi.gyroscope(), bi.accelerometer())
-                except RuntimeError:
-                    self._done[i] = self._newest[i]
+        try:
+            self._done_values.append((self._oldest, k, self._smoother.calculateEstimate()))
+        except RuntimeError:                 # a failed window: each state's value where it can be read, else newest
+            for i in range(self._oldest, k):
+                if i not in self._done:
+                    try:
+                        nv, bi = self._read(i)
+                        self._done[i] = (nv.pose().matrix(), nv.velocity(), bi.gyroscope(), bi.accelerometer())
+                    except RuntimeError:
+                        self._done[i] = self._newest[i]
         self._oldest = k
+        self._retired.append((k, self._smoother))
         self._smoother = self._new_smoother()
         self._window_t0 = ts
         graph = gtsam.NonlinearFactorGraph()
@@ -864,6 +925,9 @@ class _Isam2Window:
 
     def marginalCovariance(self, key):
         return self._isam.marginalCovariance(key)
+
+    def jointMarginalCovariance(self, keys):
+        return self._isam.jointMarginalCovariance(keys)
 
     def calculateEstimate(self):
         return self._isam.calculateEstimate()

@@ -30,6 +30,7 @@ from backend.errors import BackendError
 from backend.imu import ImuNoiseDensities, ImuSamples, NavStateArrays
 from backend.imu_only import imu_only_trajectory, still_start
 from backend.proxies import rel6, relative_pose_proxies
+from backend.vio import VioConfig
 from frontend.geometry import rotation_angle_deg
 from ldyno.data.sequence import GroundTruth, Sequence, matrix_to_quat_wxyz
 from ldyno.errors import InputError
@@ -188,9 +189,12 @@ def sequence_proxies(seq: Sequence, *, window_s: float | None = None, init: str 
 
 
 # run defaults the proxies' VIO does not take yet: a default that changes after a checkpoint ships goes here, so the
-# checkpoint's documented command still gives its weights; a retrain that re-ships empties it. Empty: the shipped
-# (session-31) checkpoint's proxies come from run's VIO with every current default.
-PROXY_VIO_OVERRIDES: dict = {}
+# checkpoint's documented command still gives its weights; a retrain that re-ships empties it. The shipped
+# (session-31) checkpoint's proxies come from run's VIO with every current default but one: since session 39 run's
+# window restarts take the marginal covariances from one joint marginal (VioConfig.window_marginals "joint"); the same
+# covariances to ~1e-10 relative, but that moves 1-4 of the 1 800 float32 proxies of 9 of the 24 training seeds by
+# one ulp, so the proxies keep GTSAM's per-variable marginals ("each"), bit for bit the session-31 start states.
+PROXY_VIO_OVERRIDES: dict = {"vio": VioConfig(window_marginals="each")}
 
 
 def vio_estimate_config():

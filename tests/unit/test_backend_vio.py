@@ -1,5 +1,6 @@
 """backend.vio: interface, tracking failures, the IMU gate, closed-form accuracy."""
 
+import gtsam
 import numpy as np
 import pytest
 
@@ -271,3 +272,43 @@ def test_zero_rotation_factors_give_a_still_body_its_gyro_bias(rot_sigma):
         assert heading_deg > 0.2, heading_deg
     with pytest.raises(BackendError, match="zupt_rot_sigma_rad"):
         VioConfig(zupt_rot_sigma_rad=-1.0)
+
+
+def test_a_new_window_starts_from_each_variables_own_marginal_covariance():
+    """The diagonal window prior: every state and landmark carried into a new window gets the old window's marginal
+    covariance of that variable (computed here one variable at a time from the old iSAM2, GTSAM's own
+    marginalCovariance; the smoother takes the diagonal blocks of one joint marginal)."""
+    scene, s, cam = _setup(2.5, VioConfig(window_s=1.0, gyro_noise_scale=30.0, accel_noise_scale=30.0))
+    rng = np.random.default_rng(0)
+    ang, r = rng.uniform(-1.5, 2.5, 150), rng.uniform(5, 9, 150)
+    P = np.c_[r * np.cos(ang), r * np.sin(ang), rng.uniform(-1.5, 1.5, 150)]
+    checked = []
+    start = s._start_window
+
+    def check(k, ts, nav, b, priors, landmarks=(), landmark_priors=()):
+        isam = s._smoother._isam                    # still the old window
+        for f in list(priors) + list(landmark_priors):
+            key = f.keys()[0]
+            want = isam.marginalCovariance(key)
+            got = f.noiseModel().covariance()
+            assert np.allclose(got, want, rtol=1e-6, atol=1e-9 * np.abs(want).max()), gtsam.Symbol(key)
+            checked.append(key)
+        return start(k, ts, nav, b, priors, landmarks, landmark_priors)
+
+    s._start_window = check
+    noise = np.random.default_rng(1)
+    for k in range(1, len(cam)):
+        T_wc = scene.pose(cam[k] * 1e-9) @ T_BC
+        pc = (P - T_wc[:3, 3]) @ T_wc[:3, :3]
+        ok = (pc[:, 2] > 0.5) & (np.abs(pc[:, 0] / pc[:, 2]) < 0.8) & (np.abs(pc[:, 1] / pc[:, 2]) < 0.6)
+        xy = pc[ok, :2] / pc[ok, 2:] + noise.normal(0, 0.5 / 450, (ok.sum(), 2))
+        s.add_frame(int(cam[k]), None, tracks=TrackObservations(np.arange(150)[ok], xy))
+        if s._pending is not None and k + 1 < len(cam):   # a window ended here and opens at the next frame:
+            assert s.predict_T_cam0_cam1(int(cam[k - 1]), int(cam[k + 1])) is None      # earlier states are gone
+            assert s.predict_T_cam0_cam1(int(cam[k]), int(cam[k + 1])) is not None
+        assert len(s._retired) <= 1                         # an old window is freed within a few frames
+    n_landmarks = sum(1 for key in checked if chr(gtsam.Symbol(key).chr()) == "l")
+    assert len(checked) >= 2 * 3 + 20 and n_landmarks >= 20 and s.resets == 0
+    est = s.estimate()
+    truth = np.array([scene.pose(t * 1e-9)[:3, 3] for t in est.t_ns])
+    assert len(est) == len(cam) and np.abs(est.T_world_body[:, :3, 3] - truth).max() < 0.05

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from backend.vio import VioConfig
 from ldyno.data.sequence import CameraModel
 from ldyno.training.averaging import WeightAverage
 from ldyno.training.config import AugmentConfig, ConsistencyConfig, TrainConfig
@@ -269,6 +270,7 @@ def test_defaults_are_the_shipped_recipe():
     assert to_dict(merge(TrainConfig(), recipe)) == to_dict(TrainConfig())
     stored = load_checkpoint(SHIPPED_CHECKPOINT)["train_config"]
     assert stored == to_dict(TrainConfig())
-    assert PROXY_VIO_OVERRIDES == {}      # its proxies came from run's VIO with every current default
+    # its proxies came from run's VIO with every current default but the window marginals' computation (bitwise)
+    assert PROXY_VIO_OVERRIDES == {"vio": VioConfig(window_marginals="each")}
     assert TrainConfig().lr == 1e-4 and TrainConfig().consistency.inconsistent_weight == 8.0   # not vacuous
     assert TrainConfig().objective == "consistency" and TrainConfig().model.input_width == 384   # not vacuous
