@@ -344,7 +344,7 @@ class VioSmoother:
         stamps = {X(0): 0.0, V(0): 0.0, B(0): 0.0, C(0): 0.0}
         self._smoother.update(graph, values, stamps)
         self._last = (x, b)
-        self._newest[0] = (x.pose().matrix(), x.velocity(), b.gyroscope(), b.accelerometer())
+        self._newest[0] = _state_arrays(x, b)
 
     def initialize_still(self, t_ns: int) -> None:
         """First state from a still start over ``[t_ns, t_ns + still_s]`` (IMU must already cover it):
@@ -433,7 +433,7 @@ class VioSmoother:
             self._retired.clear()
         self._last = (nav, b)
         self._lm_point.clear()               # landmark positions are re-read from the smoother when next needed
-        self._newest[k] = (nav.pose().matrix(), nav.velocity(), b.gyroscope(), b.accelerometer())
+        self._newest[k] = _state_arrays(nav, b)
         self._trim_imu(t_ns)
         self.frame_ms.append((time.perf_counter() - start) * 1e3)
         if log.isEnabledFor(logging.DEBUG):
@@ -466,7 +466,7 @@ class VioSmoother:
                 T[i], vel[i], bg[i], ba[i] = self._done[i]
             else:
                 nav, b = self._read(i)
-                T[i], vel[i], bg[i], ba[i] = nav.pose().matrix(), nav.velocity(), b.gyroscope(), b.accelerometer()
+                T[i], vel[i], bg[i], ba[i] = _state_arrays(nav, b)
         return NavStateArrays(t_ns=np.asarray(self._t, dtype=np.int64), T_world_body=T, velocity=vel,
                               gyro_bias=bg, accel_bias=ba)
 
@@ -756,7 +756,7 @@ class VioSmoother:
             open_window()
         except RuntimeError as exc:
             nav, b = self._last = self._recover(k, nav, b, ts, exc)
-            self._newest[k] = (nav.pose().matrix(), nav.velocity(), b.gyroscope(), b.accelerometer())
+            self._newest[k] = _state_arrays(nav, b)
         return True
 
     def _recover(self, k: int, x_pred: gtsam.NavState, b_prev, ts: float, exc: Exception):
@@ -804,7 +804,7 @@ class VioSmoother:
                 if i not in self._done:
                     try:
                         nv, bi = self._read(i)
-                        self._done[i] = (nv.pose().matrix(), nv.velocity(), bi.gyroscope(), bi.accelerometer())
+                        self._done[i] = _state_arrays(nv, bi)
                     except RuntimeError:
                         self._done[i] = self._newest[i]
         self._oldest = k
@@ -840,7 +840,7 @@ class VioSmoother:
                 (self._t[self._oldest] - self._t0_ns) * 1e-9 <= ts_new - self.config.lag_s + 1e-6:
             i = self._oldest
             nav, b = self._read(i)
-            self._done[i] = (nav.pose().matrix(), nav.velocity(), b.gyroscope(), b.accelerometer())
+            self._done[i] = _state_arrays(nav, b)
             self._oldest += 1
 
     def _imu_still(self, t_prev: int, t_ns: int, bias, R_world_body: np.ndarray) -> bool:
@@ -886,6 +886,11 @@ class VioSmoother:
         i = int(np.searchsorted(self._imu_t, t_ns, side="right")) - 1
         if i > 0:
             self._imu_t, self._imu_g, self._imu_a = self._imu_t[i:], self._imu_g[i:], self._imu_a[i:]
+
+
+def _state_arrays(nav: gtsam.NavState, b: gtsam.imuBias.ConstantBias) -> tuple:
+    """(pose 4×4, velocity (3,), gyro bias (3,), accel bias (3,)) of a state."""
+    return nav.pose().matrix(), nav.velocity(), b.gyroscope(), b.accelerometer()
 
 
 def _isam2_params(config: VioConfig, factorization: str) -> gtsam.ISAM2Params:
