@@ -312,3 +312,27 @@ def test_a_new_window_starts_from_each_variables_own_marginal_covariance():
     est = s.estimate()
     truth = np.array([scene.pose(t * 1e-9)[:3, 3] for t in est.t_ns])
     assert len(est) == len(cam) and np.abs(est.T_world_body[:, :3, 3] - truth).max() < 0.05
+
+
+def test_a_failed_window_restarts_from_the_prediction_and_keeps_every_state():
+    """A window whose update fails, and whose QR re-solve fails too, restarts from the IMU prediction (one reset):
+    the states of the broken window keep their values from when they were newest, and the run goes on."""
+    scene, s, cam = _setup(2.0)
+
+    class Broken:                          # a window whose every call fails (as after a numerical failure)
+        def __getattr__(self, name):
+            def fail(*a, **k):
+                raise RuntimeError("IndeterminantLinearSystemException")
+            return fail
+
+    for k in range(1, len(cam)):
+        if k == 20:
+            newest = dict(s._newest)
+            s._smoother = Broken()
+        s.add_frame(int(cam[k]), _true_constraint(scene, cam[k - 1], cam[k]))
+    est = s.estimate()
+    assert s.resets == 1 and len(est) == len(cam) and sorted(newest) == list(range(20))
+    for i in range(20):                    # the broken window's states: their values when they were newest
+        assert np.array_equal(est.T_world_body[i], newest[i][0]) and np.array_equal(est.velocity[i], newest[i][1])
+    err = [np.linalg.norm(est.T_world_body[k, :3, 3] - scene.pose(t * 1e-9)[:3, 3]) for k, t in enumerate(cam)]
+    assert max(err) < 0.02, max(err)
