@@ -82,7 +82,11 @@ class VioConfig:
                                           #   "isam2": incremental smoothing of the whole trajectory (no marginalisation);
                                           #   "fixed_lag": GTSAM IncrementalFixedLagSmoother with lag_s (see module doc)
     lag_s: float = 2.0                    # fixed_lag: window of the smoother, seconds (isam2: unused)
-    window_s: float = 8.0                 # windowed: length of one iSAM2 window, seconds
+    window_s: float = 8.0                 # windowed: length of one iSAM2 window, seconds. 12 (session 40, learned
+                                          #   mask): better on all ten validation replays 230-239 (median 0.058 vs
+                                          #   0.069 m; the full image gains as much), worse on the 20 s synthetic
+                                          #   validation seeds 200-209 (median 0.042 vs 0.036 m; +36-47 mm on three
+                                          #   with 4 moving objects): not default
     window_prior: str = "diagonal"        # windowed: what a new window starts from: "joint" (the old window
                                           #   marginalised onto the newest state and live landmarks, correlations
                                           #   kept) | "diagonal" (each variable's marginal covariance on its own).
