@@ -173,11 +173,16 @@ class VioConfig:
     landmark_depth_m: tuple = (0.2, 40.0) # … at a depth in this range in every observing frame
     landmark_gate_px: float = 10.0        # a new observation of a landmark further than this from its prediction is
                                           #   dropped (and ends the track's landmark)
-    landmark_every: int = 3               # landmark observations enter the graph every this many frames (keyframes
-                                          #   at 6.7 Hz for a 20 Hz camera; tracks are followed through every frame)
-    landmark_max_obs: int = 10            # a landmark takes at most this many observations; a track that goes on
-                                          #   starts a new one (KLT tracks last hundreds of frames: one landmark
-                                          #   over them all ties every state it saw into one dense clique)
+    landmark_every: int = 6               # landmark observations enter the graph every this many frames (3.3 Hz for
+                                          #   a 20 Hz camera; tracks are followed through every frame)
+    landmark_max_obs: int = 20            # a landmark takes at most this many observations (with landmark_every 6:
+                                          #   6 s of a track); a track that goes on starts a new one (KLT tracks
+                                          #   last hundreds of frames: one landmark over them all ties every state
+                                          #   it saw into one dense clique). 6 / 20 instead of 3 / 10 (session 41,
+                                          #   README "Longer landmarks"): validation replays 230-239, learned mask,
+                                          #   better on 10 of 10 (median 0.043 vs 0.069 m); synthetic validation
+                                          #   seeds 200-209 median 0.027 vs 0.036 m; backend p99 no higher
+                                          #   (3 / 30: as accurate on two probes, p99 +5 ms)
     max_landmarks: int = 60               # at most this many landmarks are tracked at once … (validation replay,
                                           #   full image: 120 → 0.137 m ATE, 60 ms backend p99 with QR; 60 →
                                           #   0.116 m, 20 ms with QR, 12 ms with Cholesky; 40 → 0.24 m, a reset)

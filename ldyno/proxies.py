@@ -190,11 +190,13 @@ def sequence_proxies(seq: Sequence, *, window_s: float | None = None, init: str 
 
 # run defaults the proxies' VIO does not take yet: a default that changes after a checkpoint ships goes here, so the
 # checkpoint's documented command still gives its weights; a retrain that re-ships empties it. The shipped
-# (session-31) checkpoint's proxies come from run's VIO with every current default but one: since session 39 run's
+# (session-31) checkpoint's proxies come from run's VIO with every current default but these: since session 39 run's
 # window restarts take the marginal covariances from one joint marginal (VioConfig.window_marginals "joint"); the same
 # covariances to ~1e-10 relative, but that moves 1-4 of the 1 800 float32 proxies of 9 of the 24 training seeds by
 # one ulp, so the proxies keep GTSAM's per-variable marginals ("each"), bit for bit the session-31 start states.
-PROXY_VIO_OVERRIDES: dict = {"vio": VioConfig(window_marginals="each")}
+# Session 41 made landmarks span longer (VioConfig.landmark_every 6, landmark_max_obs 20); the proxies keep 3 / 10, so
+# the shipped checkpoint's documented training command gives the same weights.
+PROXY_VIO_OVERRIDES: dict = {"vio": VioConfig(window_marginals="each", landmark_every=3, landmark_max_obs=10)}
 
 
 def vio_estimate_config():

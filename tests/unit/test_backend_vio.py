@@ -150,14 +150,15 @@ def _landmark_flight(mode: str, speed_m_s: float = 0.05, seconds: float = 3.0) -
 
 def test_observations_with_a_larger_sigma_scale_weigh_less():
     """The mask as a factor weight (RunConfig.track_outside_sigma_scale): a slowly rising object's tracks pull the
-    equal-weight estimate off (measured 0.135 m RMSE, against 0.008 m with the static points alone); with sigma
-    scale 10 on its observations (as outside a keep mask) 0.029 m."""
+    equal-weight estimate off (measured 0.144 m RMSE, against 0.019 m with the static points alone); with sigma
+    scale 10 on its observations (as outside a keep mask) 0.013 m. (With landmarks every 3rd frame, up to 10
+    observations, before session 41: 0.135 / 0.008 / 0.029 m.)"""
     static, _ = _landmark_flight("static")
     equal, eq_scales = _landmark_flight("equal")
     weighted, w_scales = _landmark_flight("weighted")
-    assert static < 0.015 and equal > 0.1, (static, equal)
+    assert static < 0.03 and equal > 0.1, (static, equal)
     assert weighted < 0.3 * equal and weighted < 0.05, (weighted, equal)
-    assert set(eq_scales) == {1.0} and w_scales.get(10.0, 0) > 300     # the moving points' factors took scale 10
+    assert set(eq_scales) == {1.0} and w_scales.get(10.0, 0) > 100     # the moving points' factors took scale 10
 
 
 def test_batched_triangulation_recovers_known_points_and_rejects_bad_ones():

@@ -270,7 +270,8 @@ def test_defaults_are_the_shipped_recipe():
     assert to_dict(merge(TrainConfig(), recipe)) == to_dict(TrainConfig())
     stored = load_checkpoint(SHIPPED_CHECKPOINT)["train_config"]
     assert stored == to_dict(TrainConfig())
-    # its proxies came from run's VIO with every current default but the window marginals' computation (bitwise)
-    assert PROXY_VIO_OVERRIDES == {"vio": VioConfig(window_marginals="each")}
+    # its proxies came from run's VIO with every current default but the window marginals' computation and the
+    # landmarks' span (bitwise)
+    assert PROXY_VIO_OVERRIDES == {"vio": VioConfig(window_marginals="each", landmark_every=3, landmark_max_obs=10)}
     assert TrainConfig().lr == 1e-4 and TrainConfig().consistency.inconsistent_weight == 8.0   # not vacuous
     assert TrainConfig().objective == "consistency" and TrainConfig().model.input_width == 384   # not vacuous
