@@ -314,6 +314,8 @@ def groundtruth_at(seq: Sequence, t_ns: np.ndarray) -> tuple[np.ndarray, np.ndar
 class _MaskMaker:
     """Per-frame keep mask of the configured kind (learned/random/oracle/none)."""
 
+    PIPELINE_DEPTH = 2          # ahead(): frames in flight beyond the caller's (one per background stage)
+
     def __init__(self, cfg: RunConfig, seq: Sequence, image_hw: tuple[int, int]):
         self.cfg = cfg
         self.seq = seq
@@ -406,47 +408,53 @@ class _MaskMaker:
         return masking.select_cells_spread(scores, r, self.hw, n, allowed=cells if r <= cfg.keep_ratio else None)
 
     def ahead(self, frames, idx: np.ndarray, detect, track=None, warm_up_s: float = 0.0):
-        """(mask, scores, cells, attention ms, features, detect ms) of frames ``idx`` in order, each computed
-        in one background thread while the caller still works on the previous frame: attention and
-        ``detect(k, img, mask)`` of frame ``k`` overlap matching, geometry and the smoother on the other core
-        (same inputs in the same order, so the same results). ``track(img, features, mask)``, if given, runs
-        there too, after the detection, frame by frame in order; its result is appended; for ``warm_up_s`` from
-        the first frame its new tracks may start anywhere (``track_mask``'s warm-up). ``frames``: a
-        FramePrefetcher; a frame it could not decode (skip mode) yields None, and the learned mask pairs the next
-        frames with decoded ones only."""
+        """(mask, scores, cells, attention ms, features, detect ms) of frames ``idx`` in order, computed in two
+        background threads while the caller still works on earlier frames: one runs the attention (mask) and
+        ``detect(k, img, mask)``, the other then ``track(img, features, mask)`` (if given: its result is appended),
+        up to ``PIPELINE_DEPTH`` frames ahead of the caller (matching, geometry, smoother). Each stage takes its
+        frames one by one in order, with the same inputs, so the results are those of one thread, bit for bit. In
+        one thread the three took longer than the caller's work (V1_01 replay, learned mask: ~35 ms against ~22 ms
+        a frame), and the caller waited. For ``warm_up_s`` from the first frame, new tracks may start anywhere
+        (``track_mask``'s warm-up). ``frames``: a FramePrefetcher; a frame it could not decode (skip mode) yields
+        None, and the learned mask pairs the next frames with decoded ones only."""
         from concurrent.futures import ThreadPoolExecutor
         n = self.cfg.threads if self.scorer is not None else None
-        init = None if n is None else (lambda: _set_torch_threads(n))   # this thread's torch threads
+        init = None if n is None else (lambda: _set_torch_threads(n))   # the mask thread's torch threads
 
         t_first = int(self.seq.images.t_ns[int(idx[0])])
         warm_ns = int(round(warm_up_s * 1e9))
 
-        def job(k: int, img, dyn):
+        def mask_job(k: int, img, dyn):
             mask, scores, cells, a_ms = self(k, img, dyn)
             t0 = time.perf_counter()
             feat = detect(k, img, mask)
-            det_ms = (time.perf_counter() - t0) * 1e3
+            return mask, scores, cells, a_ms, feat, (time.perf_counter() - t0) * 1e3
+
+        def track_job(k: int, img, masked):
+            mask, scores, cells, a_ms, feat, det_ms = got = masked.result()
             if track is None:
-                return mask, scores, cells, a_ms, feat, det_ms, None
+                return (*got, None)
             warm = int(self.seq.images.t_ns[k]) - t_first < warm_ns
-            return mask, scores, cells, a_ms, feat, det_ms, track(img, feat, self.track_mask(mask, scores, cells, warm),
-                                                                  mask)
+            return (*got, track(img, feat, self.track_mask(mask, scores, cells, warm), mask))
 
         oracle = self.cfg.mask == "oracle"
 
         def dyn(k: int):        # decoded once, by the prefetcher, on this (the caller's) thread
             return frames.load_dynamic_mask(k) if oracle else None
 
-        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="ldyno-mask", initializer=init) as pool:
+        with (ThreadPoolExecutor(max_workers=1, thread_name_prefix="ldyno-mask", initializer=init) as masker,
+              ThreadPoolExecutor(max_workers=1, thread_name_prefix="ldyno-track") as tracker):
             def submit(k: int):
                 cur = frames.load(k)
-                return None if cur is None else pool.submit(job, k, cur, dyn(k))
+                return None if cur is None else tracker.submit(track_job, k, cur, masker.submit(mask_job, k, cur,
+                                                                                                  dyn(k)))
 
-            fut = submit(int(idx[0]))
+            pending = collections.deque(submit(int(k)) for k in idx[:self.PIPELINE_DEPTH])
             for j in range(len(idx)):
+                fut = pending.popleft()
                 res = None if fut is None else fut.result()
-                if j + 1 < len(idx):
-                    fut = submit(int(idx[j + 1]))
+                if j + self.PIPELINE_DEPTH < len(idx):
+                    pending.append(submit(int(idx[j + self.PIPELINE_DEPTH])))
                 yield res
 
 
@@ -466,11 +474,11 @@ def run_sequence(seq: Sequence, cfg: RunConfig, progress: bool = True, record_fr
         return _run_sequence(seq, cfg, progress, record_frames)
 
 
-# The frame loop runs two threads (attention + detection + tracking ahead, matching + geometry + smoother here).
-# Each releases the GIL inside torch/OpenCV calls and must win it back between them; while the other thread runs
-# Python code, that takes up to the interpreter's switch interval (5 ms by default) per hand-over, and one forward
-# pass of the network hands over dozens of times. Measured here (1 torch thread, the shipped model): 6.6 ms per
-# pair alone, 166 ms beside a pure-Python busy thread at 5 ms, 52.6 ms at 1 ms, 24.3 ms at 0.5 ms.
+# The frame loop runs three threads (attention + detection two frames ahead, KLT tracking one frame ahead, matching +
+# geometry + smoother here). Each releases the GIL inside torch/OpenCV calls and must win it back between them; while
+# another thread runs Python code, that takes up to the interpreter's switch interval (5 ms by default) per hand-over,
+# and one forward pass of the network hands over dozens of times. Measured here (1 torch thread, the shipped model):
+# 6.6 ms per pair alone, 166 ms beside a pure-Python busy thread at 5 ms, 52.6 ms at 1 ms, 24.3 ms at 0.5 ms.
 GIL_SWITCH_INTERVAL_S = 0.0005
 
 
@@ -550,7 +558,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
     def klt_step(img, feat, seed_mask, keep_mask):
         """This frame's KLT track observations (TrackObservations): new tracks start in ``seed_mask``, and with
         ``track_outside_sigma_scale`` set, an observation outside ``keep_mask`` gets that sigma scale; runs in the
-        mask/detection thread."""
+        tracking thread (``_MaskMaker.ahead``)."""
         order = np.argsort(-feat.scores, kind="stable")          # new tracks start at the strongest keypoints
         ids, pts = klt_tracker.step(img, feat.keypoints_px[order], seed_mask)
         scale = None
@@ -640,7 +648,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
     warm_up_s = track_warmup_span_s(cfg, samples, int(t_frames[0])) if vio is not None else 0.0
     if warm_up_s > 0:
         log.debug("track warm-up: new tracks may start outside the track area in the first %.2f s", warm_up_s)
-    mask_stream = masks.ahead(frames, idx, detect,            # mask + detection (+ KLT tracks) one frame ahead
+    mask_stream = masks.ahead(frames, idx, detect,            # mask + detection (+ KLT tracks) two and one frames ahead
                               track=klt_step if vio is not None and klt_tracker is not None else None,
                               warm_up_s=warm_up_s)
     try:

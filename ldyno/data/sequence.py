@@ -186,14 +186,15 @@ class FramePrefetcher:
     caller's work on the other core (OpenCV releases the GIL while it decodes). ``depth`` / ``dynamic_mask``: True
     (with every frame) or the frame indices whose depth / dynamic mask to decode with them. The load methods return
     exactly what :class:`ImageStream`'s do, raise the same errors, and decode on the spot any frame that was
-    not planned; the last three frames asked for stay available. Use as a context manager or call
-    :meth:`close`. Memory: at most ``ahead`` + 3 decoded frames.
+    not planned; the last four frames asked for stay available (the run loop reads the depth of the frame before
+    the one it works on while its two background stages have asked for the next two). Use as a context manager or
+    call :meth:`close`. Memory: at most ``ahead`` + 4 decoded frames.
 
     ``skip_undecodable``: a cam0 image that does not decode (:class:`ImageDecodeError`) is reported instead
     of raised: :meth:`load` returns None for that frame (its depth / dynamic mask too) and :attr:`skipped`
     maps its index to the error. Any other failure (missing file, wrong size or dtype) still raises."""
 
-    KEEP = 3
+    KEEP = 4
 
     def __init__(self, images: ImageStream, indices, *, depth: bool | Collection[int] = False,
                  dynamic_mask: bool | Collection[int] = False, ahead: int = 2, skip_undecodable: bool = False):
