@@ -431,9 +431,10 @@ class _MaskMaker:
             return mask, scores, cells, a_ms, feat, (time.perf_counter() - t0) * 1e3
 
         def track_job(k: int, img, masked):
-            mask, scores, cells, a_ms, feat, det_ms = got = masked.result()
+            got = masked.result()
             if track is None:
                 return (*got, None)
+            mask, scores, cells, _, feat, _ = got
             warm = int(self.seq.images.t_ns[k]) - t_first < warm_ns
             return (*got, track(img, feat, self.track_mask(mask, scores, cells, warm), mask))
 
@@ -474,7 +475,7 @@ def run_sequence(seq: Sequence, cfg: RunConfig, progress: bool = True, record_fr
         return _run_sequence(seq, cfg, progress, record_frames)
 
 
-# The frame loop runs three threads (attention + detection two frames ahead, KLT tracking one frame ahead, matching +
+# The frame loop runs three threads (attention + detection, then KLT tracking, up to two frames ahead; matching +
 # geometry + smoother here). Each releases the GIL inside torch/OpenCV calls and must win it back between them; while
 # another thread runs Python code, that takes up to the interpreter's switch interval (5 ms by default) per hand-over,
 # and one forward pass of the network hands over dozens of times. Measured here (1 torch thread, the shipped model):
@@ -648,7 +649,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
     warm_up_s = track_warmup_span_s(cfg, samples, int(t_frames[0])) if vio is not None else 0.0
     if warm_up_s > 0:
         log.debug("track warm-up: new tracks may start outside the track area in the first %.2f s", warm_up_s)
-    mask_stream = masks.ahead(frames, idx, detect,            # mask + detection (+ KLT tracks) two and one frames ahead
+    mask_stream = masks.ahead(frames, idx, detect,            # mask + detection, then KLT tracks, two threads ahead
                               track=klt_step if vio is not None and klt_tracker is not None else None,
                               warm_up_s=warm_up_s)
     try:
