@@ -636,7 +636,9 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                     if images.has_depth and has_gt else False)
     dyn_frames = (False if not images.has_dynamic_mask else True if cfg.mask == "oracle" else
                   {int(k) for j, k in enumerate(idx) if measured(j)})
-    frames = images.prefetch(idx, depth=depth_frames, dynamic_mask=dyn_frames, skip_undecodable=not cfg.strict)
+    # held: the frame before this one (its depth), this one, and the frames the mask stream has asked for ahead
+    frames = images.prefetch(idx, depth=depth_frames, dynamic_mask=dyn_frames, keep=_MaskMaker.PIPELINE_DEPTH + 2,
+                             skip_undecodable=not cfg.strict)
     skipped: list[int] = []        # loop positions of frames that did not decode (skipped; the IMU bridges them)
     recent_obs: collections.deque = collections.deque(maxlen=cfg.zupt_min_frames)   # vio: (j, tracks) of the
                                    # last decoded frames, for the stationarity test

@@ -172,11 +172,12 @@ class ImageStream:
         return self.dynamic_mask_paths is not None and all(p is not None for p in self.dynamic_mask_paths)
 
     def prefetch(self, indices, *, depth: bool | Collection[int] = False,
-                 dynamic_mask: bool | Collection[int] = False, ahead: int = 2,
+                 dynamic_mask: bool | Collection[int] = False, ahead: int = 2, keep: int = 3,
                  skip_undecodable: bool = False) -> "FramePrefetcher":
-        """A :class:`FramePrefetcher` that decodes ``indices`` (in that order) ``ahead`` frames early (``depth``,
-        ``dynamic_mask``: with every frame, or with the frames in that collection)."""
-        return FramePrefetcher(self, indices, depth=depth, dynamic_mask=dynamic_mask, ahead=ahead,
+        """A :class:`FramePrefetcher` that decodes ``indices`` (in that order) ``ahead`` frames early and holds the
+        last ``keep`` asked for (``depth``, ``dynamic_mask``: with every frame, or with the frames in that
+        collection)."""
+        return FramePrefetcher(self, indices, depth=depth, dynamic_mask=dynamic_mask, ahead=ahead, keep=keep,
                                skip_undecodable=skip_undecodable)
 
 
@@ -186,18 +187,17 @@ class FramePrefetcher:
     caller's work on the other core (OpenCV releases the GIL while it decodes). ``depth`` / ``dynamic_mask``: True
     (with every frame) or the frame indices whose depth / dynamic mask to decode with them. The load methods return
     exactly what :class:`ImageStream`'s do, raise the same errors, and decode on the spot any frame that was
-    not planned; the last four frames asked for stay available (the run loop reads the depth of the frame before
-    the one it works on while its two background stages have asked for the next two). Use as a context manager or
-    call :meth:`close`. Memory: at most ``ahead`` + 4 decoded frames.
+    not planned; the last ``keep`` frames asked for stay available (a caller that asks for frames ahead of the one
+    it works on, and reads earlier ones again, sets it to cover them). Use as a context manager or call
+    :meth:`close`. Memory: at most ``ahead`` + ``keep`` decoded frames.
 
     ``skip_undecodable``: a cam0 image that does not decode (:class:`ImageDecodeError`) is reported instead
     of raised: :meth:`load` returns None for that frame (its depth / dynamic mask too) and :attr:`skipped`
     maps its index to the error. Any other failure (missing file, wrong size or dtype) still raises."""
 
-    KEEP = 4
-
     def __init__(self, images: ImageStream, indices, *, depth: bool | Collection[int] = False,
-                 dynamic_mask: bool | Collection[int] = False, ahead: int = 2, skip_undecodable: bool = False):
+                 dynamic_mask: bool | Collection[int] = False, ahead: int = 2, keep: int = 3,
+                 skip_undecodable: bool = False):
         from concurrent.futures import ThreadPoolExecutor
         self.images = images
         self.skip_undecodable = skip_undecodable
@@ -206,6 +206,7 @@ class FramePrefetcher:
         self.pos = {i: n for n, i in enumerate(self.order)}
         self.depth, self.dynamic_mask = self._which(depth), self._which(dynamic_mask)
         self.ahead = max(0, int(ahead))
+        self.keep = max(1, int(keep))
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ldyno-decode") if self.ahead else None
         self._futures: dict = {}
         self._done: dict = {}
@@ -246,7 +247,7 @@ class FramePrefetcher:
         if bundle[3] is not None:
             self.skipped[i] = bundle[3]
         self._done[i] = bundle
-        while len(self._done) > self.KEEP:
+        while len(self._done) > self.keep:
             self._done.pop(next(iter(self._done)))
         if i in self.pos:
             self._schedule(self.pos[i] + 1)

@@ -45,3 +45,20 @@ def test_the_two_stage_stream_equals_one_thread_in_order(synth_short):
         moved += int(len(ids) > 0)
     assert moved == len(idx)                                        # tracks in every frame: a real comparison
     assert len(np.unique(np.concatenate([s[1].ravel() for s in streamed]))) > 100   # scores that vary
+
+
+def test_a_run_decodes_each_depth_once(synth_short, monkeypatch):
+    """The run's prefetcher holds every frame the loop reads again (the depth of the frame before the one it works
+    on, while the mask stream has asked for frames ahead): each measured pair's depth is decoded once."""
+    from ldyno.data import open_sequence
+    from ldyno.data.sequence import ImageStream
+    from ldyno.pipeline import RunConfig, run_sequence
+    decode = ImageStream.load_depth_m
+    calls: list[int] = []
+    monkeypatch.setattr(ImageStream, "load_depth_m", lambda self, i: calls.append(int(i)) or decode(self, i))
+    seq = open_sequence("synthetic", synth_short)
+    res = run_sequence(seq, RunConfig(dataset="synthetic", path=str(synth_short), mask="random", max_frames=40),
+                       progress=False)
+    pairs = res.record["pairs_measured"]
+    assert pairs >= 9 and res.record["true_outlier_ratio"] is not None     # the depths were read and used
+    assert len(calls) == len(set(calls)) == pairs, sorted(calls)
