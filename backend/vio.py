@@ -573,51 +573,57 @@ class VioSmoother:
         gate = cfg.landmark_gate_px / self._focal_px
         cams: dict[int, gtsam.Pose3] = {k: cam_k}
         added = 0
-        live = set()
         tids = np.asarray(obs.track_id).tolist()
+        live = set(tids)
         xys = np.asarray(obs.xy_norm, float).reshape(-1, 2)
         scales = ([1.0] * len(tids) if obs.sigma_scale is None
                   else np.asarray(obs.sigma_scale, float).reshape(-1).tolist())
-        on_lm = []                             # observations of live landmarks (index into tids)
-        for j, tid in enumerate(tids):
-            live.add(tid)
-            if tid in self._lm and self._lm[tid][2] >= cfg.landmark_max_obs:
-                del self._lm[tid]              # long enough: the track goes on as a new landmark (bounded cliques)
-            if tid in self._lm:
-                on_lm.append(j)
-        keep = set()                           # ... of those, the ones that reproject within the gate
+        lms, tracks, max_obs = self._lm, self._tracks, cfg.landmark_max_obs
+        for tid in [t for t in live if t in lms and lms[t][2] >= max_obs]:
+            del lms[tid]                       # long enough: the track goes on as a new landmark (bounded cliques)
+        on_lm = [j for j, tid in enumerate(tids) if tid in lms]   # observations of live landmarks (index into tids)
+        keep = ()                              # ... of those, the ones that reproject within the gate
         if on_lm:
+            estimate = self._smoother.calculateEstimatePoint3
             pts = []
             for j in on_lm:
-                lm = self._lm[tids[j]][0]
+                lm = lms[tids[j]][0]
                 p = self._lm_point.get(lm)
                 if p is None:
-                    p = self._lm_point[lm] = self._smoother.calculateEstimatePoint3(L(lm))
+                    p = self._lm_point[lm] = estimate(L(lm))
                 pts.append(p)
             pc = (np.asarray(pts) - cam_k.translation()) @ cam_k.rotation().matrix()   # rows R_wc^T (p − t_wc)
             with np.errstate(divide="ignore", invalid="ignore"):
                 err = np.hypot(pc[:, 0] / pc[:, 2] - xys[on_lm, 0], pc[:, 1] / pc[:, 2] - xys[on_lm, 1])
-            keep = {j for j, ok in zip(on_lm, (pc[:, 2] > 0) & ~(err > gate)) if ok}
-        on_lm = set(on_lm)
+            keep = {j for j, ok in zip(on_lm, ((pc[:, 2] > 0) & ~(err > gate)).tolist()) if ok}
+        factor, add, noise_1, kn, ck = (gtsam.GenericProjectionFactorCal3_S2, graph.add, self._pix_noise(1.0),
+                                        self._Kn, C(k))
+        oldest = self._oldest
         for j, tid in enumerate(tids):
             xy, sc = xys[j], scales[j]
-            if j in on_lm:
+            if tid in lms:
                 if j not in keep:
-                    del self._lm[tid]          # lost: a new landmark may start from here
-                    self._tracks[tid] = [(k, xy, sc)]
+                    del lms[tid]               # lost: a new landmark may start from here
+                    tracks[tid] = [(k, xy, sc)]
                     continue
-                lm, _, n_obs = self._lm[tid]
-                graph.add(gtsam.GenericProjectionFactorCal3_S2(xy, self._pix_noise(sc), C(k), L(lm), self._Kn))
-                self._lm[tid] = (lm, ts, n_obs + 1)
+                lm, _, n_obs = lms[tid]
+                add(factor(xy, noise_1 if sc == 1.0 else self._pix_noise(sc), ck, L(lm), kn))
+                lms[tid] = (lm, ts, n_obs + 1)
                 stamps[L(lm)] = ts
                 added += 1
                 continue
-            tr = [o for o in self._tracks.get(tid, []) if o[0] >= self._oldest]   # states still in the window
+            tr = tracks.get(tid)
+            if not tr:                         # (a window restart may have left it empty)
+                tracks[tid] = [(k, xy, sc)]
+                continue
+            if tr[0][0] < oldest:              # (observations are in state order) states still in the window
+                tr = tracks[tid] = [o for o in tr if o[0] >= oldest]
             tr.append((k, xy, sc))
-            self._tracks[tid] = tr[-cfg.landmark_max_obs:]   # a new landmark starts from its latest observations
+            if len(tr) > max_obs:
+                del tr[:-max_obs]              # a new landmark starts from its latest observations
         # new landmarks from the longest tracks with enough observations (capped)
-        cand = sorted((t for t, tr in self._tracks.items() if t in live and len(tr) >= cfg.landmark_min_obs),
-                      key=lambda t: (-len(self._tracks[t]), t))
+        cand = [t for _, t in sorted((-len(tr), t) for t, tr in tracks.items()
+                                     if len(tr) >= cfg.landmark_min_obs and t in live)]
         n_new = 0
         mats: dict[int, np.ndarray] = {}
         cand = cand[: 3 * cfg.max_new_landmarks]          # bounded work per keyframe
@@ -628,31 +634,32 @@ class VioSmoother:
             if need <= 0:
                 break
             chunk, cand = cand[:need], cand[need:]
-            trs = [self._tracks[tid] for tid in chunk]
+            trs = [tracks[tid] for tid in chunk]
             for tr in trs:
                 for i, _, _ in tr:
                     if i not in mats:
                         mats[i] = (cams[i] if i in cams else self._smoother.calculateEstimatePose3(C(i))).matrix()
-            points = self._triangulate_many([np.array([mats[i] for i, _, _ in tr]) for tr in trs],
-                                            [np.array([o for _, o, _ in tr], dtype=np.float64) for tr in trs])
+            points = self._triangulate_many([[mats[i] for i, _, _ in tr] for tr in trs],
+                                            [[o for _, o, _ in tr] for tr in trs])
             for tid, tr, p in zip(chunk, trs, points):
                 if p is None:
                     continue
                 lm = self._n_lm
                 self._n_lm += 1
-                values.insert(L(lm), p)
-                stamps[L(lm)] = ts
+                key = L(lm)
+                values.insert(key, p)
+                stamps[key] = ts
                 for i, o, sc in tr:
-                    graph.add(gtsam.GenericProjectionFactorCal3_S2(o, self._pix_noise(sc), C(i), L(lm), self._Kn))
-                self._lm[tid] = (lm, ts, len(tr))
-                del self._tracks[tid]
+                    add(factor(o, noise_1 if sc == 1.0 else self._pix_noise(sc), C(i), key, kn))
+                lms[tid] = (lm, ts, len(tr))
+                del tracks[tid]
                 self.landmarks_created += 1
                 n_new += 1
                 added += len(tr)
-        for tid in [t for t in self._tracks if t not in live]:
-            del self._tracks[tid]              # not seen in this frame: the track ended
-        for tid in [t for t in self._lm if t not in live]:
-            del self._lm[tid]                  # (its landmark stays in the graph, with the observations it has)
+        for tid in [t for t in tracks if t not in live]:
+            del tracks[tid]                    # not seen in this frame: the track ended
+        for tid in [t for t in lms if t not in live]:
+            del lms[tid]                       # (its landmark stays in the graph, with the observations it has)
         self.landmark_factors += added
         return added
 
@@ -660,7 +667,8 @@ class VioSmoother:
         """Linear (DLT) triangulation of points, the j-th seen by camera poses ``T_world_cam[j]`` ((n_j,4,4)) at
         normalised ``xys[j]`` ((n_j,2)); per point its position (3,), or None unless its first and last rays differ
         by ``landmark_min_parallax_deg``, it lies at a sane depth in every view and reprojects well. Points with
-        the same number of views are solved as one batch (the same LAPACK call per point as one at a time)."""
+        the same number of views are solved as one batch (the same LAPACK call per point as one at a time). Each
+        ``T_world_cam[j]`` / ``xys[j]`` may also be a list of the n_j poses / points."""
         cfg = self.config
         out: list = [None] * len(xys)
         by_n: dict[int, list[int]] = {}
@@ -670,8 +678,8 @@ class VioSmoother:
         lo, hi = cfg.landmark_depth_m
         max_err = cfg.landmark_max_reproj_px / self._focal_px
         for n, js in by_n.items():
-            T = np.stack([T_world_cam[j] for j in js])             # (m,n,4,4)
-            xy = np.stack([xys[j] for j in js])                    # (m,n,2)
+            T = np.array([T_world_cam[j] for j in js], dtype=np.float64)   # (m,n,4,4)
+            xy = np.array([xys[j] for j in js], dtype=np.float64)          # (m,n,2)
             R, c = T[:, :, :3, :3], T[:, :, :3, 3]
             xh = np.concatenate([xy, np.ones((len(js), n, 1))], axis=2)
             r0 = np.einsum("mij,mj->mi", R[:, 0], xh[:, 0])
