@@ -11,6 +11,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import dataclasses
+import gc
 import logging
 import os
 import sys
@@ -654,6 +655,12 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
     mask_stream = masks.ahead(frames, idx, detect,            # mask + detection, then KLT tracks, two threads ahead
                               track=klt_step if vio is not None and klt_tracker is not None else None,
                               warm_up_s=warm_up_s)
+    # the objects that exist now (modules, the model, the sequence's index: ~200 000) live through the run; frozen,
+    # the collector's full passes leave them out (V1_01 replay: two such passes a run, 60-120 ms each, in whichever
+    # thread they fell)
+    freeze = not gc.get_freeze_count()     # (frozen by the caller already: theirs to undo)
+    if freeze:
+        gc.freeze()
     try:
         for j, k in enumerate(idx):
             t = int(t_frames[j])
@@ -759,6 +766,8 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
             prev_feat, prev_t, prev_k, prev_j = feat, t, int(k), j
             bar.update(1)
     finally:                       # also when a frame raises: no bar left open, no decode thread left running
+        if freeze:
+            gc.unfreeze()
         bar.close()
         mask_stream.close()
         frames.close()
