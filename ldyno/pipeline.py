@@ -656,8 +656,8 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                               track=klt_step if vio is not None and klt_tracker is not None else None,
                               warm_up_s=warm_up_s)
     # the objects that exist now (modules, the model, the sequence's index: ~200 000) live through the run; frozen,
-    # the collector's full passes leave them out (V1_01 replay: two such passes a run, 60-120 ms each, in whichever
-    # thread they fell)
+    # the collector's full passes leave them out (V1_01 replay: a full pass mid-run took 80-130 ms, in whichever
+    # thread it fell)
     freeze = not gc.get_freeze_count()     # (frozen by the caller already: theirs to undo)
     if freeze:
         gc.freeze()
