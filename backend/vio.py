@@ -157,6 +157,12 @@ class VioConfig:
     relinearize_skip: int = 1             # iSAM2: check for relinearisation every this many updates (every update:
                                           #   a few variables at a time instead of a burst every 10th frame)
     partial_relinearization_check: bool = True  # iSAM2: check only the variables the update touched (cheaper)
+    wildfire_threshold: float = 0.001     # iSAM2 back-substitution stops where the solution changes by less than this
+                                          #   (GTSAM's default). 0.01 (session 43): p99 4-13 % lower on the recorded
+                                          #   V1_01 calls; validation replays 230-239, learned mask: median 0.0433 vs
+                                          #   0.0427 m, none worse by > 1 mm; whole runs of replay 230 in turn, p99
+                                          #   15.70 / 15.44 / 14.59 vs 17.54 / 15.55 / 15.37 ms (0.1 ms in the median,
+                                          #   0.8 asked): not default
     extra_iterations: int = 0             # extra iSAM2 iterations (empty updates) after each frame
     max_imu_gap_ns: int = DEFAULT_MAX_GAP_NS  # an IMU spacing above this between two frames is an error
     gyro_noise_scale: float = 1.0         # the gyroscope white-noise density is multiplied by this
@@ -197,6 +203,8 @@ class VioConfig:
                      "accel_walk_scale"):
             if not getattr(self, name) > 0:
                 raise BackendError(f"VioConfig.{name} must be > 0, got {getattr(self, name)}")
+        if not self.wildfire_threshold >= 0:
+            raise BackendError(f"VioConfig.wildfire_threshold must be >= 0, got {self.wildfire_threshold}")
         if not self.zupt_rot_sigma_rad >= 0:
             raise BackendError(f"VioConfig.zupt_rot_sigma_rad must be >= 0, got {self.zupt_rot_sigma_rad}")
         if self.still_average not in ("mean", "median"):
@@ -917,6 +925,9 @@ def _isam2_params(config: VioConfig, factorization: str) -> gtsam.ISAM2Params:
     p.relinearizeSkip = config.relinearize_skip
     p.setFactorization(factorization)
     p.enablePartialRelinearizationCheck = config.partial_relinearization_check
+    gauss_newton = gtsam.ISAM2GaussNewtonParams()
+    gauss_newton.setWildfireThreshold(config.wildfire_threshold)
+    p.setOptimizationParams(gauss_newton)
     return p
 
 

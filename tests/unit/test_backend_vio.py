@@ -112,6 +112,16 @@ def test_imu_noise_and_walk_scales_multiply_the_data_densities():
         VioConfig(still_average="trimmed")
 
 
+
+def test_wildfire_threshold_reaches_isam2():
+    from backend.vio import _isam2_params
+    for cfg, shown in ((VioConfig(), "wildfireThreshold: 0.001\n"), (VioConfig(wildfire_threshold=0.01),
+                                                                      "wildfireThreshold: 0.01\n")):
+        for factorization in ("CHOLESKY", "QR"):     # (the QR parameters a failed Cholesky window is solved with)
+            assert shown in str(_isam2_params(cfg, factorization))
+    with pytest.raises(BackendError, match="wildfire_threshold"):
+        VioConfig(wildfire_threshold=-1e-3)
+
 def _landmark_flight(mode: str, speed_m_s: float = 0.05, seconds: float = 3.0) -> tuple[float, dict]:
     """Position RMSE (m) of landmarks-only VIO (no two-view factor; the IMU's white noise weighed 30× its density, so
     the tracks carry the motion) on the constant-twist flight. 150 static points 5–9 m around the start, and (mode
