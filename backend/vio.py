@@ -604,8 +604,7 @@ class VioSmoother:
             with np.errstate(divide="ignore", invalid="ignore"):
                 err = np.hypot(pc[:, 0] / pc[:, 2] - xys[on_lm, 0], pc[:, 1] / pc[:, 2] - xys[on_lm, 1])
             keep = {j for j, ok in zip(on_lm, ((pc[:, 2] > 0) & ~(err > gate)).tolist()) if ok}
-        factor, add, noise_1, kn, ck = (gtsam.GenericProjectionFactorCal3_S2, graph.add, self._pix_noise(1.0),
-                                        self._Kn, C(k))
+        factor, add, noise, kn, ck = gtsam.GenericProjectionFactorCal3_S2, graph.add, self._pix_noise, self._Kn, C(k)
         oldest = self._oldest
         for j, tid in enumerate(tids):
             xy, sc = xys[j], scales[j]
@@ -615,7 +614,7 @@ class VioSmoother:
                     tracks[tid] = [(k, xy, sc)]
                     continue
                 lm, _, n_obs = lms[tid]
-                add(factor(xy, noise_1 if sc == 1.0 else self._pix_noise(sc), ck, L(lm), kn))
+                add(factor(xy, noise(sc), ck, L(lm), kn))
                 lms[tid] = (lm, ts, n_obs + 1)
                 stamps[L(lm)] = ts
                 added += 1
@@ -658,7 +657,7 @@ class VioSmoother:
                 values.insert(key, p)
                 stamps[key] = ts
                 for i, o, sc in tr:
-                    add(factor(o, noise_1 if sc == 1.0 else self._pix_noise(sc), C(i), key, kn))
+                    add(factor(o, noise(sc), C(i), key, kn))
                 lms[tid] = (lm, ts, len(tr))
                 del tracks[tid]
                 self.landmarks_created += 1
