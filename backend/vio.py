@@ -203,10 +203,9 @@ class VioConfig:
                      "accel_walk_scale"):
             if not getattr(self, name) > 0:
                 raise BackendError(f"VioConfig.{name} must be > 0, got {getattr(self, name)}")
-        if not self.wildfire_threshold >= 0:
-            raise BackendError(f"VioConfig.wildfire_threshold must be >= 0, got {self.wildfire_threshold}")
-        if not self.zupt_rot_sigma_rad >= 0:
-            raise BackendError(f"VioConfig.zupt_rot_sigma_rad must be >= 0, got {self.zupt_rot_sigma_rad}")
+        for name in ("wildfire_threshold", "zupt_rot_sigma_rad"):
+            if not getattr(self, name) >= 0:
+                raise BackendError(f"VioConfig.{name} must be >= 0, got {getattr(self, name)}")
         if self.still_average not in ("mean", "median"):
             raise BackendError(f"VioConfig.still_average must be mean or median, got {self.still_average!r}")
         if self.robust_kernel not in ("huber", "cauchy", "geman_mcclure", "tukey"):
