@@ -129,7 +129,8 @@ class VioConfig:
                                           #   gyro and accel axis varies (std) by less than this many white-noise sigmas
                                           #   (noise density · √rate): the IMU alone says "still", whatever moves in
                                           #   the image (V1_01's real IMU never comes below 3.6); 0 = off. Chosen on
-                                          #   validation seeds 200-202 (README "Zero-velocity updates from the IMU")
+                                          #   validation seeds 200-202 (docs/results-history.md "Zero-velocity updates
+                                          #   from the IMU")
     zupt_imu_window_s: float = 0.5        # … the span of IMU samples that test looks at; a still body also turns slower
     zupt_imu_max_rate_rad_s: float = 0.01 #   than this (mean gyro − bias estimate: a steady turn has little variance)
     zupt_imu_max_accel_m_s2: float = 0.1  #   and the newest frame interval's mean specific force is within this of the

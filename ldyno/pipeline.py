@@ -119,13 +119,14 @@ class RunConfig:
     attention_min_frames: int = 5          # ... then each cell's minimum score over the last this many frames
                                            #   (1 = off): a cell that looked inconsistent recently stays out
                                            #   (ldyno.model.inference.ScoreFilter). Chosen on validation
-                                           #   seeds 200-202 (mask informedness 0.378 with EMA 0.9 → 0.431; README)
+                                           #   seeds 200-202 (mask informedness 0.378 with EMA 0.9 → 0.431;
+                                           #   docs/results-history.md "The learned mask over time")
     attention_neighbour_min: float = 0.5   # ... then (1 − w)·score + w·(its 3×3 neighbourhood's minimum), w in
                                            #   [0, 1] (0 = off): a moving object's border cells rank lower. Chosen
-                                           #   on validation (session 28, README "The mask's neighbourhood"): mask
-                                           #   informedness median 0.573 → 0.580 over 14 sequences, true outliers /
-                                           #   oracle 1.13 → 1.05 (vo bench, seeds 200-209), VIO replays 200-204
-                                           #   median 0.080 → 0.078 m
+                                           #   on validation (session 28, docs/results-history.md "The mask's
+                                           #   neighbourhood"): mask informedness median 0.573 → 0.580 over 14
+                                           #   sequences, true outliers / oracle 1.13 → 1.05 (vo bench, seeds
+                                           #   200-209), VIO replays 200-204 median 0.080 → 0.078 m
     oracle_dilate_px: int = 8              # oracle mask: dilation of dynamic_mask before it is cut out
     match_ratio: float = 0.8               # Lowe ratio of the mutual-nearest-neighbour matcher
     label_threshold_px: float = 2.0        # ground-truth labels: a match is a true inlier within this reprojection
@@ -147,7 +148,8 @@ class RunConfig:
                                            #   back) after removing the IMU-predicted rotation, which the gyro's
                                            #   error and the truth's 1 mrad wobble kept above 0.3 px on all but 6
                                            #   of the V1_01 flight's 90 still frames (the real slice's hover: 9 of
-                                           #   94 stationary, 60 with "tracks"; README "Stillness from the tracks")
+                                           #   94 stationary, 60 with "tracks"; docs/results-history.md "Stillness
+                                           #   from the tracks")
     pair_figures: bool = True              # the paper's frontend figures of consecutive pairs (descriptor
                                            #   matches, two-view inliers / outliers / rotation error, true outlier
                                            #   ratio from depth, homography reprojection error, keypoints on moving
