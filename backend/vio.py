@@ -1,15 +1,16 @@
 """Visual-inertial smoother: IMU factor chain + two-view (essential-matrix) constraints, GTSAM iSAM2.
 
-State per camera frame k: body pose ``X(k)`` (T_world_body), velocity ``V(k)``, IMU bias ``B(k)`` and a
-camera pose ``C(k)`` (T_world_cam) tied to ``X(k)`` by a fixed, tight ``BetweenFactorPose3(T_body_cam)``
-(so the essential-matrix factor, which acts on Pose3 keys, sees camera poses exactly, lever arm included).
-Between consecutive frames: an ``ImuFactor`` plus a ``BetweenFactorConstantBias`` (bias random walk,
-sigma σ_rw·√Δt) and, when the frontend produced a usable two-view result, an
-``EssentialMatrixConstraint`` on ``C(k-1), C(k)`` built from ``R_cam0_cam1`` and the unit direction
-``t_dir_cam0`` (``T_cam0_cam1`` up to scale), with a Huber-robust diagonal noise [rotation (3),
-direction (2)] whose sigmas scale as ``√(ref_inliers / n_inliers)``. Before it enters the graph a
-two-view result is gated against the IMU-predicted relative camera pose (gyro over one frame is far
-more precise than any two-view rotation); rejected, missing or weak results add no visual factor and
+State per camera frame k: body pose ``X(k)`` (T_world_body), velocity ``V(k)`` and a camera pose ``C(k)``
+(T_world_cam) tied to ``X(k)`` by a fixed, tight ``BetweenFactorPose3(T_body_cam)`` (so the essential-matrix
+factor, which acts on Pose3 keys, sees camera poses exactly, lever arm included); an IMU bias ``B(i)`` per
+``bias_every`` frames (frame i starts a bias block; 1 = a bias per frame). Between consecutive frames: an
+``ImuFactor`` with the bias of the earlier frame's block, and where a new block starts a
+``BetweenFactorConstantBias`` from the previous block's bias (random walk, sigma σ_rw·√Δt over the block) and,
+when the frontend produced a usable two-view result, an ``EssentialMatrixConstraint`` on ``C(k-1), C(k)`` built
+from ``R_cam0_cam1`` and the unit direction ``t_dir_cam0`` (``T_cam0_cam1`` up to scale), with a Huber-robust
+diagonal noise [rotation (3), direction (2)] whose sigmas scale as ``√(ref_inliers / n_inliers)``. Before it
+enters the graph a two-view result is gated against the IMU-predicted relative camera pose (gyro over one frame
+is far more precise than any two-view rotation); rejected, missing or weak results add no visual factor and
 count as ``tracking_failures`` — the run never stops for them. A result without a translation direction
 (``t_dir_cam0=None``: too little parallax) adds a rotation-only relative-pose factor instead.
 
@@ -193,6 +194,14 @@ class VioConfig:
     max_landmarks: int = 60               # at most this many landmarks are tracked at once … (validation replay,
                                           #   full image: 120 → 0.137 m ATE, 60 ms backend p99 with QR; 60 →
                                           #   0.116 m, 20 ms with QR, 12 ms with Cholesky; 40 → 0.24 m, a reset)
+    bias_every: int = 6                   # frames per IMU-bias variable: the bias is one variable over each block of
+                                          #   this many frames (counted from the window's first state), a random
+                                          #   walk between blocks (as keyframe-based VIO keeps a bias per keyframe);
+                                          #   1 = a bias per frame (before session 44). 6 instead of 1 (session 44,
+                                          #   rule B06): validation replays 230-239, learned mask, median 0.0425 vs
+                                          #   0.0427 m (-0.4 to +0.2 mm each); synthetic validation seeds 200-209
+                                          #   median 0.0276 vs 0.0265 m; whole runs of replay 230 in turn, backend
+                                          #   p99 16.60 / 16.24 / 19.31 vs 16.84 / 18.29 / 18.30 ms (a slow hour)
     max_new_landmarks: int = 25           # … and at most this many created per keyframe (longest tracks first;
                                           #   15 starved the ramp-in of a 3 s fisheye test sequence: it diverged)
 
@@ -224,6 +233,8 @@ class VioConfig:
             raise BackendError(f"VioConfig.factorization must be 'QR' or 'CHOLESKY', got {self.factorization!r}")
         if self.landmarks and not (self.pixel_sigma_px > 0 and self.landmark_min_obs >= 2):
             raise BackendError("VioConfig.pixel_sigma_px must be > 0 and landmark_min_obs >= 2")
+        if self.bias_every < 1:
+            raise BackendError(f"VioConfig.bias_every must be >= 1, got {self.bias_every}")
         if self.ref_inliers < 1 or self.min_inliers < 0:
             raise BackendError("VioConfig.ref_inliers must be >= 1 and min_inliers >= 0")
 
@@ -318,6 +329,9 @@ class VioSmoother:
         self._window_t0 = 0.0                 # start time (s) of the current window
         self._newest: dict[int, tuple] = {}   # state number → its value right after it was added
         self.frame_ms: list[float] = []       # wall time of each add_frame, ms
+        self._bias_of: dict[int, int] = {}    # state number → the state number whose B(.) is its IMU bias (the first
+                                              #   frame of its bias block)
+        self._bias_start = 0                  # state number the current bias blocks are counted from
 
     # ------------------------------------------------------------------------------------- input
     def add_imu(self, t_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray) -> None:
@@ -360,6 +374,7 @@ class VioSmoother:
         self._t.append(int(t_ns))
         stamps = {X(0): 0.0, V(0): 0.0, B(0): 0.0, C(0): 0.0}
         self._smoother.update(graph, values, stamps)
+        self._bias_of[0] = self._bias_start = 0
         self._last = (x, b)
         self._newest[0] = _state_arrays(x, b)
 
@@ -389,11 +404,19 @@ class VioSmoother:
         self._pim.resetIntegrationAndSetBias(b_prev)
         integrate(self._pim, self._samples(), t_prev, t_ns, self.config.max_imu_gap_ns,
                   gyro_bias=b_prev.gyroscope(), accel_bias=b_prev.accelerometer())
+        ts = (t_ns - self._t0_ns) * 1e-9
+        ends_window = self.config.smoother == "windowed" and ts - self._window_t0 >= self.config.window_s
         graph = gtsam.NonlinearFactorGraph()
-        graph.add(gtsam.ImuFactor(X(k - 1), V(k - 1), X(k), V(k), B(k - 1), self._pim))
-        graph.add(gtsam.BetweenFactorConstantBias(
-            B(k - 1), B(k), gtsam.imuBias.ConstantBias(),
-            gtsam.noiseModel.Diagonal.Sigmas(bias_between_sigmas(self.noise, (t_ns - t_prev) * 1e-9))))
+        b_of_prev = self._bias_of[k - 1]
+        graph.add(gtsam.ImuFactor(X(k - 1), V(k - 1), X(k), V(k), B(b_of_prev), self._pim))
+        # a new bias block here (and always at a window's last state, which the next window starts from)
+        new_bias = (k - self._bias_start) % self.config.bias_every == 0 or ends_window
+        if new_bias:
+            graph.add(gtsam.BetweenFactorConstantBias(
+                B(b_of_prev), B(k), gtsam.imuBias.ConstantBias(),
+                gtsam.noiseModel.Diagonal.Sigmas(bias_between_sigmas(self.noise,
+                                                                     (t_ns - self._t[b_of_prev]) * 1e-9))))
+        self._bias_of[k] = k if new_bias else b_of_prev
         graph.add(gtsam.BetweenFactorPose3(X(k), C(k), self._T_bc, self._link_noise))
         x_pred = self._pim.predict(x_prev, b_prev)
         if self.config.zupt_imu_sigmas > 0:
@@ -410,11 +433,10 @@ class VioSmoother:
             factor = self._visual_factor(ref, k, two_view, T_pred.matrix())
         if factor is not None:
             graph.add(factor)
-        ts = (t_ns - self._t0_ns) * 1e-9
         if self._fixed_lag:
             self._retire(ts)
         values = gtsam.Values()
-        stamps = {X(k): ts, V(k): ts, B(k): ts, C(k): ts}
+        stamps = {X(k): ts, V(k): ts, B(self._bias_of[k]): ts, C(k): ts}
         n_lm = 0
         if self.config.landmarks and tracks is not None and k % max(self.config.landmark_every, 1) == 0:
             n_lm = self._landmark_factors(k, x_pred.pose().compose(self._T_bc), tracks, ts, graph, values, stamps)
@@ -429,7 +451,8 @@ class VioSmoother:
             self.zupts += 1
         values.insert(X(k), x_pred.pose())
         values.insert(V(k), x_pred.velocity())
-        values.insert(B(k), b_prev)
+        if new_bias:
+            values.insert(B(k), b_prev)
         values.insert(C(k), x_pred.pose().compose(self._T_bc))
         self._t.append(t_ns)
         try:
@@ -440,7 +463,7 @@ class VioSmoother:
         except RuntimeError as exc:  # gtsam's IndeterminantLinearSystemException: QR, else restart the window
             nav, b = self._recover(k, x_pred, b_prev, ts, exc)
         else:
-            if self.config.smoother == "windowed" and ts - self._window_t0 >= self.config.window_s:
+            if ends_window:
                 try:
                     self._pending = self._rewindow(k, nav, b, ts)
                 except RuntimeError as exc:
@@ -470,7 +493,7 @@ class VioSmoother:
             for i in range(first, end):
                 if i not in self._done:
                     pose = vals.atPose3(X(i))
-                    b = vals.atConstantBias(B(i))
+                    b = vals.atConstantBias(B(self._bias_of[i]))
                     self._done[i] = (pose.matrix(), vals.atVector(V(i)), b.gyroscope(), b.accelerometer())
         self._done_values.clear()
         n = len(self._t)
@@ -845,6 +868,7 @@ class VioSmoother:
         values.insert(B(k), b)
         values.insert(C(k), nav.pose().compose(self._T_bc))
         stamps = {X(k): ts, V(k): ts, B(k): ts, C(k): ts}
+        self._bias_of[k] = self._bias_start = k
         for f in landmark_priors:
             graph.add(f)
         for lm, point in landmarks:
@@ -856,7 +880,7 @@ class VioSmoother:
         sm = self._smoother
         pose = sm.calculateEstimatePose3(X(i))
         return (gtsam.NavState(pose.rotation(), pose.translation(), sm.calculateEstimateVector(V(i))),
-                sm.calculateEstimateConstantBias(B(i)))
+                sm.calculateEstimateConstantBias(B(self._bias_of[i])))
 
     def _retire(self, ts_new: float) -> None:
         """Store the last smoothed value of every state the coming update will marginalise."""

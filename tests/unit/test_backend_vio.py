@@ -122,6 +122,29 @@ def test_wildfire_threshold_reaches_isam2():
     with pytest.raises(BackendError, match="wildfire_threshold"):
         VioConfig(wildfire_threshold=-1e-3)
 
+
+@pytest.mark.parametrize("smoother,prior", [("isam2", "diagonal"), ("fixed_lag", "diagonal"),
+                                            ("windowed", "diagonal"), ("windowed", "joint")])
+def test_a_bias_per_block_of_frames_tracks_the_closed_form_motion(smoother, prior):
+    """bias_every 6: one bias variable per 6 frames (61 frames over 3 s); windowed: 0.7 s windows, which end
+    inside a block (a new block then starts at the window's last state, the next window's first). (Fixed lag:
+    each state keeps the value its block's bias had when the state left the lag, so the values differ.)"""
+    scene, s, cam = _setup(config=VioConfig(smoother=smoother, lag_s=1.0, window_s=0.7, window_prior=prior,
+                                            bias_every=6))
+    for k in range(1, len(cam)):
+        s.add_frame(int(cam[k]), _true_constraint(scene, cam[k - 1], cam[k]))
+    est = s.estimate()
+    err = [np.linalg.norm(est.T_world_body[k, :3, 3] - scene.pose(t * 1e-9)[:3, 3]) for k, t in enumerate(cam)]
+    assert len(est) == len(cam) and s.tracking_failures == 0 and max(err) < 2e-3
+    b = np.concatenate([est.gyro_bias, est.accel_bias], axis=1)
+    changes = np.flatnonzero(np.any(b[1:] != b[:-1], axis=1)) + 1      # frames whose bias differs from the last
+    if smoother == "isam2":
+        assert changes.tolist() == list(range(6, len(cam), 6))          # blocks of 6 frames from the first
+    elif smoother == "windowed":       # windows from states 0, 14, 28, 42, 56 (0.7 s): blocks of 6 from each
+        assert changes.tolist() == [6, 12, 14, 20, 26, 28, 34, 40, 42, 48, 54, 56]
+    with pytest.raises(BackendError, match="bias_every"):
+        VioConfig(bias_every=0)
+
 def _landmark_flight(mode: str, speed_m_s: float = 0.05, seconds: float = 3.0) -> tuple[float, dict]:
     """Position RMSE (m) of landmarks-only VIO (no two-view factor; the IMU's white noise weighed 30× its density, so
     the tracks carry the motion) on the constant-twist flight. 150 static points 5–9 m around the start, and (mode
