@@ -195,8 +195,10 @@ def sequence_proxies(seq: Sequence, *, window_s: float | None = None, init: str 
 # covariances to ~1e-10 relative, but that moves 1-4 of the 1 800 float32 proxies of 9 of the 24 training seeds by
 # one ulp, so the proxies keep GTSAM's per-variable marginals ("each"), bit for bit the session-31 start states.
 # Session 41 made landmarks span longer (VioConfig.landmark_every 6, landmark_max_obs 20); the proxies keep 3 / 10, so
-# the shipped checkpoint's documented training command gives the same weights.
-PROXY_VIO_OVERRIDES: dict = {"vio": VioConfig(window_marginals="each", landmark_every=3, landmark_max_obs=10)}
+# the shipped checkpoint's documented training command gives the same weights. Session 44 made one IMU-bias variable
+# span 6 frames (VioConfig.bias_every 6); the proxies keep a bias per frame (1), for the same reason.
+PROXY_VIO_OVERRIDES: dict = {"vio": VioConfig(window_marginals="each", landmark_every=3, landmark_max_obs=10,
+                                              bias_every=1)}
 
 
 def vio_estimate_config():

@@ -270,8 +270,9 @@ def test_defaults_are_the_shipped_recipe():
     assert to_dict(merge(TrainConfig(), recipe)) == to_dict(TrainConfig())
     stored = load_checkpoint(SHIPPED_CHECKPOINT)["train_config"]
     assert stored == to_dict(TrainConfig())
-    # its proxies came from run's VIO with every current default but the window marginals' computation and the
-    # landmarks' span (bitwise)
-    assert PROXY_VIO_OVERRIDES == {"vio": VioConfig(window_marginals="each", landmark_every=3, landmark_max_obs=10)}
+    # its proxies came from run's VIO with every current default but the window marginals' computation, the
+    # landmarks' span and the bias per frame (bitwise)
+    assert PROXY_VIO_OVERRIDES == {"vio": VioConfig(window_marginals="each", landmark_every=3, landmark_max_obs=10,
+                                                    bias_every=1)}
     assert TrainConfig().lr == 1e-4 and TrainConfig().consistency.inconsistent_weight == 8.0   # not vacuous
     assert TrainConfig().objective == "consistency" and TrainConfig().model.input_width == 384   # not vacuous
