@@ -331,7 +331,6 @@ class VioSmoother:
         self.frame_ms: list[float] = []       # wall time of each add_frame, ms
         self._bias_of: dict[int, int] = {}    # state number → the state number whose B(.) is its IMU bias (the first
                                               #   frame of its bias block)
-        self._bias_start = 0                  # state number the current bias blocks are counted from
 
     # ------------------------------------------------------------------------------------- input
     def add_imu(self, t_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray) -> None:
@@ -374,7 +373,7 @@ class VioSmoother:
         self._t.append(int(t_ns))
         stamps = {X(0): 0.0, V(0): 0.0, B(0): 0.0, C(0): 0.0}
         self._smoother.update(graph, values, stamps)
-        self._bias_of[0] = self._bias_start = 0
+        self._bias_of[0] = 0
         self._last = (x, b)
         self._newest[0] = _state_arrays(x, b)
 
@@ -409,8 +408,9 @@ class VioSmoother:
         graph = gtsam.NonlinearFactorGraph()
         b_of_prev = self._bias_of[k - 1]
         graph.add(gtsam.ImuFactor(X(k - 1), V(k - 1), X(k), V(k), B(b_of_prev), self._pim))
-        # a new bias block here (and always at a window's last state, which the next window starts from)
-        new_bias = (k - self._bias_start) % self.config.bias_every == 0 or ends_window
+        # a new bias block once the last one has bias_every frames (and always at a window's last state, which the
+        # next window starts from)
+        new_bias = k - b_of_prev >= self.config.bias_every or ends_window
         if new_bias:
             graph.add(gtsam.BetweenFactorConstantBias(
                 B(b_of_prev), B(k), gtsam.imuBias.ConstantBias(),
@@ -868,7 +868,7 @@ class VioSmoother:
         values.insert(B(k), b)
         values.insert(C(k), nav.pose().compose(self._T_bc))
         stamps = {X(k): ts, V(k): ts, B(k): ts, C(k): ts}
-        self._bias_of[k] = self._bias_start = k
+        self._bias_of[k] = k
         for f in landmark_priors:
             graph.add(f)
         for lm, point in landmarks:

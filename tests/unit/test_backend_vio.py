@@ -112,7 +112,6 @@ def test_imu_noise_and_walk_scales_multiply_the_data_densities():
         VioConfig(still_average="trimmed")
 
 
-
 def test_wildfire_threshold_reaches_isam2():
     from backend.vio import _isam2_params
     for cfg, shown in ((VioConfig(), "wildfireThreshold: 0.001\n"), (VioConfig(wildfire_threshold=0.01),
@@ -144,6 +143,7 @@ def test_a_bias_per_block_of_frames_tracks_the_closed_form_motion(smoother, prio
         assert changes.tolist() == [6, 12, 14, 20, 26, 28, 34, 40, 42, 48, 54, 56]
     with pytest.raises(BackendError, match="bias_every"):
         VioConfig(bias_every=0)
+
 
 def _landmark_flight(mode: str, speed_m_s: float = 0.05, seconds: float = 3.0) -> tuple[float, dict]:
     """Position RMSE (m) of landmarks-only VIO (no two-view factor; the IMU's white noise weighed 30× its density, so
