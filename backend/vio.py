@@ -202,6 +202,16 @@ class VioConfig:
                                           #   0.0427 m (-0.4 to +0.2 mm each); synthetic validation seeds 200-209
                                           #   median 0.0276 vs 0.0265 m; whole runs of replay 230 in turn, backend
                                           #   p99 16.60 / 16.24 / 19.31 vs 16.84 / 18.29 / 18.30 ms (a slow hour)
+    state_every: int = 1                  # frames per smoother state: only every this-th frame (counted from the
+                                          #   first) gets a pose, velocity and camera variable; the IMU is
+                                          #   preintegrated from one state to the next, and a frame between states
+                                          #   takes its pose from its state's smoothed value and the IMU (keyframe
+                                          #   states, as OKVIS and Kimera-VIO keep). Two-view results count on
+                                          #   states only (landmark_every must be a multiple of it); 1 = a state
+                                          #   per frame. 6 (session 45, rule S06): backend median 0.4 instead of
+                                          #   2.4 ms a frame, but the landmark frames' iSAM2 update is as slow
+                                          #   (3.1 vs 2.9 ms median) and validation replays 230-239, learned mask,
+                                          #   median 0.0480 vs 0.0425 m (worse by > 5 mm on 4): not default
     max_new_landmarks: int = 25           # … and at most this many created per keyframe (longest tracks first;
                                           #   15 starved the ramp-in of a 3 s fisheye test sequence: it diverged)
 
@@ -235,6 +245,11 @@ class VioConfig:
             raise BackendError("VioConfig.pixel_sigma_px must be > 0 and landmark_min_obs >= 2")
         if self.bias_every < 1:
             raise BackendError(f"VioConfig.bias_every must be >= 1, got {self.bias_every}")
+        if self.state_every < 1:
+            raise BackendError(f"VioConfig.state_every must be >= 1, got {self.state_every}")
+        if self.landmarks and max(self.landmark_every, 1) % self.state_every:
+            raise BackendError(f"VioConfig.landmark_every ({self.landmark_every}) must be a multiple of state_every "
+                               f"({self.state_every}): landmarks are observed on states")
         if self.ref_inliers < 1 or self.min_inliers < 0:
             raise BackendError("VioConfig.ref_inliers must be >= 1 and min_inliers >= 0")
 
@@ -287,8 +302,9 @@ class VioSmoother:
             accel_random_walk=noise.accel_random_walk * config.accel_walk_scale)
         self._T_bc = gtsam.Pose3(check_pose(T_body_cam, "T_body_cam"))
         self._R_body_imu = np.eye(3) if T_body_imu is None else np.asarray(T_body_imu, float)[:3, :3]
-        self._pim = gtsam.PreintegratedImuMeasurements(make_params(noise, T_body_imu),
-                                                       gtsam.imuBias.ConstantBias())
+        params = make_params(noise, T_body_imu)
+        self._pim = gtsam.PreintegratedImuMeasurements(params, gtsam.imuBias.ConstantBias())   # newest state → frame
+        self._pim_pred = gtsam.PreintegratedImuMeasurements(params, gtsam.imuBias.ConstantBias())  # predictions
         self._isam_params = _isam2_params(config, config.factorization)
         self._qr_params = _isam2_params(config, "QR")   # what a failed Cholesky window is solved again with
         self._fixed_lag = config.smoother == "fixed_lag"
@@ -310,6 +326,8 @@ class VioSmoother:
         self._retired: list = []              # (state number, old window): freed at the next frame without landmark
                                               #   work (freeing an 8 s iSAM2 takes 6-12 ms: not on top of a restart or
                                               #   a keyframe), or landmark_every + 2 frames later at the latest
+        self._rewindow_due: tuple | None = None   # (state number, nav, bias, ts) of a window end whose new window
+                                                  #   the next frame prepares (state_every > 1: a frame between states)
         self._pending: tuple | None = None    # (state number, ts, nav, bias, open): a new window that open() starts
                                               #   at the next frame. A restart's marginals are taken at the frame that
                                               #   ends a window, its priors and new iSAM2 are built at the next (its
@@ -329,6 +347,9 @@ class VioSmoother:
         self._window_t0 = 0.0                 # start time (s) of the current window
         self._newest: dict[int, tuple] = {}   # state number → its value right after it was added
         self.frame_ms: list[float] = []       # wall time of each add_frame, ms
+        self._between: dict[int, tuple] = {}  # frame number of a frame between states (state_every > 1) → (its
+                                              #   state's number, the IMU preintegrated from that state to it)
+        self._anchor: tuple | None = None     # (number, NavState, bias) of the newest state, the IMU's start
         self._bias_of: dict[int, int] = {}    # state number → the state number whose B(.) is its IMU bias (the first
                                               #   frame of its bias block)
 
@@ -389,7 +410,8 @@ class VioSmoother:
         """A new camera frame at ``t_ns``; ``two_view`` relates an earlier frame (by default the previous one)
         to this one (None = no result, for ``no_view_reason``). ``stationary``: the images show no parallax since
         the previous frame; a zero-velocity update is added if the predicted speed is below ``zupt_max_speed_m_s``.
-        ``tracks``: feature-track observations of this frame (landmark factors, when ``config.landmarks``)."""
+        ``tracks``: feature-track observations of this frame (landmark factors, when ``config.landmarks``). A frame
+        between states (``state_every`` > 1, :attr:`next_is_state` false) takes none of the three: only the IMU."""
         start = time.perf_counter()
         if not self._t:
             raise BackendError("VioSmoother.add_frame before initialize")
@@ -400,14 +422,21 @@ class VioSmoother:
         opened = self._open_pending_window()
         k = len(self._t)
         x_prev, b_prev = self._last
-        self._pim.resetIntegrationAndSetBias(b_prev)
+        if k - 1 not in self._between:       # the previous frame is a state: the IMU is integrated from it afresh
+            self._anchor = (k - 1, x_prev, b_prev)
+            self._pim.resetIntegrationAndSetBias(b_prev)
+        a, x_a, b_a = self._anchor
         integrate(self._pim, self._samples(), t_prev, t_ns, self.config.max_imu_gap_ns,
-                  gyro_bias=b_prev.gyroscope(), accel_bias=b_prev.accelerometer())
+                  gyro_bias=b_a.gyroscope(), accel_bias=b_a.accelerometer())
+        x_pred = self._pim.predict(x_a, b_a)
         ts = (t_ns - self._t0_ns) * 1e-9
+        if k % self.config.state_every:
+            self._between_states(k, t_prev, t_ns, x_pred, b_a, opened, start)
+            return
         ends_window = self.config.smoother == "windowed" and ts - self._window_t0 >= self.config.window_s
         graph = gtsam.NonlinearFactorGraph()
-        b_of_prev = self._bias_of[k - 1]
-        graph.add(gtsam.ImuFactor(X(k - 1), V(k - 1), X(k), V(k), B(b_of_prev), self._pim))
+        b_of_prev = self._bias_of[a]
+        graph.add(gtsam.ImuFactor(X(a), V(a), X(k), V(k), B(b_of_prev), self._pim))
         # a new bias block once the last one has bias_every frames (and always at a window's last state, which the
         # next window starts from)
         new_bias = k - b_of_prev >= self.config.bias_every or ends_window
@@ -418,14 +447,14 @@ class VioSmoother:
                                                                      (t_ns - self._t[b_of_prev]) * 1e-9))))
         self._bias_of[k] = k if new_bias else b_of_prev
         graph.add(gtsam.BetweenFactorPose3(X(k), C(k), self._T_bc, self._link_noise))
-        x_pred = self._pim.predict(x_prev, b_prev)
         if self.config.zupt_imu_sigmas > 0:
-            stationary = self._imu_still(t_prev, t_ns, b_prev, x_pred.pose().rotation().matrix()) or stationary
-        ref = k - 1
-        x_ref = x_prev
-        if two_view is not None and two_view.ref_t_ns is not None and int(two_view.ref_t_ns) != t_prev:
-            ref = self._state_index(int(two_view.ref_t_ns))
-            x_ref = self._read(ref)[0] if ref is not None else None
+            stationary = self._imu_still(t_prev, t_ns, b_a, x_pred.pose().rotation().matrix()) or stationary
+        ref, x_ref = a, x_a                  # the previous state (the previous frame unless states are sparser)
+        if two_view is not None:
+            ref_t = t_prev if two_view.ref_t_ns is None else int(two_view.ref_t_ns)
+            if ref_t != self._t[a]:
+                ref = self._state_index(ref_t)
+                x_ref = self._read(ref)[0] if ref is not None else None
         factor = None
         self._reason = no_view_reason if two_view is None else "no_result"
         if ref is not None:
@@ -447,12 +476,12 @@ class VioSmoother:
             graph.add(gtsam.PriorFactorVector(V(k), np.zeros(3),
                                               gtsam.noiseModel.Isotropic.Sigma(3, self.config.zupt_sigma_m_s)))
             if self._still_rot_noise is not None:
-                graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), gtsam.Pose3(), self._still_rot_noise))
+                graph.add(gtsam.BetweenFactorPose3(X(a), X(k), gtsam.Pose3(), self._still_rot_noise))
             self.zupts += 1
         values.insert(X(k), x_pred.pose())
         values.insert(V(k), x_pred.velocity())
         if new_bias:
-            values.insert(B(k), b_prev)
+            values.insert(B(k), b_a)
         values.insert(C(k), x_pred.pose().compose(self._T_bc))
         self._t.append(t_ns)
         try:
@@ -461,16 +490,16 @@ class VioSmoother:
                 self._smoother.update()
             nav, b = self._read(k)
         except RuntimeError as exc:  # gtsam's IndeterminantLinearSystemException: QR, else restart the window
-            nav, b = self._recover(k, x_pred, b_prev, ts, exc)
+            nav, b = self._recover(k, x_pred, b_a, ts, exc)
         else:
-            if ends_window:
+            if ends_window and self.config.state_every > 1:
+                self._rewindow_due = (k, nav, b, ts)   # prepared at the next frame, which adds nothing to the window
+            elif ends_window:
                 try:
                     self._pending = self._rewindow(k, nav, b, ts)
                 except RuntimeError as exc:
                     nav, b = self._recover(k, nav, b, ts, exc)
-        if self._retired and not opened and self._pending is None and (
-                n_lm == 0 or k - self._retired[0][0] > self.config.landmark_every + 1):
-            self._retired.clear()
+        self._free_retired(k, opened, n_lm)
         self._last = (nav, b)
         self._lm_point.clear()               # landmark positions are re-read from the smoother when next needed
         self._newest[k] = _state_arrays(nav, b)
@@ -480,18 +509,59 @@ class VioSmoother:
             log.debug("vio frame %d: visual=%s, window error %.6g", k, factor is not None,
                       self._smoother.getFactors().error(self._smoother.calculateEstimate()))
 
+    def _between_states(self, k: int, t_prev: int, t_ns: int, x_pred: gtsam.NavState, b_a, opened: bool,
+                        start: float) -> None:
+        """Frame ``k`` between two states (``state_every`` > 1): no variable, no factor; its IMU preintegration
+        from the newest state is kept (its pose is that state's smoothed value carried on by it) and the IMU
+        statistics of the stillness test move on. A window that ended at the newest state is prepared here (the
+        window is as it was then: the same marginals, off the state's frame, which has the landmark work)."""
+        if self._rewindow_due is not None:
+            (a, nav, b, ts), self._rewindow_due = self._rewindow_due, None
+            try:
+                self._pending = self._rewindow(a, nav, b, ts)
+            except RuntimeError as exc:
+                nav, b_a = self._recover(a, nav, b, ts, exc)
+                self._anchor = (a, nav, b_a)
+                x_pred = self._pim.predict(nav, b_a)
+        if self.config.zupt_imu_sigmas > 0:
+            self._imu_still(t_prev, t_ns, b_a, x_pred.pose().rotation().matrix())
+        # an ImuFactor holds a copy of the preintegration (the binding has no copy constructor)
+        self._between[k] = (self._anchor[0], gtsam.ImuFactor(0, 1, 2, 3, 4, self._pim).preintegratedMeasurements())
+        self._t.append(t_ns)
+        self._free_retired(k, opened, 0)
+        self._last = (x_pred, b_a)
+        self._trim_imu(t_ns)
+        self.frame_ms.append((time.perf_counter() - start) * 1e3)
+
+    def _free_retired(self, k: int, opened: bool, n_lm: int) -> None:
+        """Free the retired windows at a frame without landmark work, or ``landmark_every`` + 2 frames late."""
+        if self._retired and not opened and self._pending is None and (
+                n_lm == 0 or k - self._retired[0][0] > self.config.landmark_every + 1):
+            self._retired.clear()
+
     # ------------------------------------------------------------------------------------ output
     @property
+    def states(self) -> int:
+        """Smoother states so far (every frame with ``state_every`` 1)."""
+        return len(self._t) - len(self._between)
+
+    @property
+    def next_is_state(self) -> bool:
+        """Whether the next frame added will be a state (a two-view result for it can be used)."""
+        return len(self._t) % self.config.state_every == 0
+
+    @property
     def visual_frames(self) -> int:
-        """Frames added with at least one visual factor (every added frame is this or a tracking failure)."""
-        return max(len(self._t) - 1, 0) - self.tracking_failures
+        """States added with at least one visual factor (every added state is this or a tracking failure; the
+        first, and frames between states, are neither)."""
+        return max(self.states - 1, 0) - self.tracking_failures
 
     def estimate(self) -> NavStateArrays:
         """All states so far: smoothed values inside the window, last smoothed values before it."""
         self._open_pending_window()
         for first, end, vals in self._done_values:
             for i in range(first, end):
-                if i not in self._done:
+                if i not in self._done and i not in self._between:
                     pose = vals.atPose3(X(i))
                     b = vals.atConstantBias(B(self._bias_of[i]))
                     self._done[i] = (pose.matrix(), vals.atVector(V(i)), b.gyroscope(), b.accelerometer())
@@ -502,11 +572,16 @@ class VioSmoother:
         bg = np.zeros((n, 3))
         ba = np.zeros((n, 3))
         for i in range(n):
+            if i in self._between:
+                continue
             if i in self._done:
                 T[i], vel[i], bg[i], ba[i] = self._done[i]
             else:
                 nav, b = self._read(i)
                 T[i], vel[i], bg[i], ba[i] = _state_arrays(nav, b)
+        for i, (a, pim) in self._between.items():   # the state's smoothed value carried on by the IMU
+            b = bias(bg[a], ba[a])
+            T[i], vel[i], bg[i], ba[i] = _state_arrays(pim.predict(navstate(T[a], vel[a]), b), b)
         return NavStateArrays(t_ns=np.asarray(self._t, dtype=np.int64), T_world_body=T, velocity=vel,
                               gyro_bias=bg, accel_bias=ba)
 
@@ -520,18 +595,20 @@ class VioSmoother:
         if ref is None:
             return None
         x_prev, b_prev = self._last
-        self._pim.resetIntegrationAndSetBias(b_prev)
-        integrate(self._pim, self._samples(), self._t[-1], int(t_ns), self.config.max_imu_gap_ns,
+        self._pim_pred.resetIntegrationAndSetBias(b_prev)
+        integrate(self._pim_pred, self._samples(), self._t[-1], int(t_ns), self.config.max_imu_gap_ns,
                   gyro_bias=b_prev.gyroscope(), accel_bias=b_prev.accelerometer())
-        x_pred = self._pim.predict(x_prev, b_prev)
+        x_pred = self._pim_pred.predict(x_prev, b_prev)
         x_ref = x_prev if ref == len(self._t) - 1 else self._read(ref)[0]
         return self._T_bc.inverse().compose(x_ref.pose().between(x_pred.pose())).compose(self._T_bc).matrix()
 
     def _state_index(self, t_ns: int) -> int | None:
         """State number of the frame at ``t_ns`` if it is still in the smoother, else None."""
         i = bisect.bisect_left(self._t, t_ns)     # O(log n) on the list (np.searchsorted would copy it: O(n))
-        oldest = self._oldest if self._pending is None else self._pending[0]
-        if i < len(self._t) and self._t[i] == t_ns and i >= oldest and i not in self._done:
+        oldest = (self._pending[0] if self._pending is not None else
+                  self._rewindow_due[0] if self._rewindow_due is not None else self._oldest)
+        if (i < len(self._t) and self._t[i] == t_ns and i >= oldest and i not in self._done
+                and i not in self._between):
             return i
         log.debug("two-view reference frame %d is not (or no longer) a state of the smoother", t_ns)
         return None
@@ -848,7 +925,7 @@ class VioSmoother:
             self._done_values.append((self._oldest, k, self._smoother.calculateEstimate()))
         except RuntimeError:                 # a failed window: each state's value where it can be read, else newest
             for i in range(self._oldest, k):
-                if i not in self._done:
+                if i not in self._done and i not in self._between:
                     try:
                         nv, bi = self._read(i)
                         self._done[i] = _state_arrays(nv, bi)
@@ -887,8 +964,9 @@ class VioSmoother:
         while self._oldest < len(self._t) - 1 and \
                 (self._t[self._oldest] - self._t0_ns) * 1e-9 <= ts_new - self.config.lag_s + 1e-6:
             i = self._oldest
-            nav, b = self._read(i)
-            self._done[i] = _state_arrays(nav, b)
+            if i not in self._between:
+                nav, b = self._read(i)
+                self._done[i] = _state_arrays(nav, b)
             self._oldest += 1
 
     def _imu_still(self, t_prev: int, t_ns: int, bias, R_world_body: np.ndarray) -> bool:

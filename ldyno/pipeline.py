@@ -571,11 +571,12 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
         return TrackObservations(track_id=ids, xy_norm=cam.undistort_points(pts) if len(pts) else pts,
                                  sigma_scale=scale)
 
-    def keyframe_constraint(feat, t: int, consecutive, j: int, obs):
+    def keyframe_constraint(feat, t: int, consecutive, j: int, obs, state: bool):
         """The smoother's two-view constraint keyframe → frame at ``t`` (None when unusable) and the parallax (px)
         to the keyframe (inf when unknown). ``consecutive``: (kp0, kp1, two-view) of the previous frame → t;
         ``obs``: this frame's KLT tracks (with vio_tracks klt the correspondences come from the tracks the keyframe
-        and this frame share: sub-pixel, and no second descriptor match per frame)."""
+        and this frame share: sub-pixel, and no second descriptor match per frame); ``state``: the frame becomes a
+        smoother state (else only the parallax is measured: the smoother takes no two-view result there)."""
         ref_t, ref_feat, _, ref_obs = kf
         if obs is not None and ref_obs is not None:
             (n0, n1), tv_e = shared_track_points(ref_obs, obs), None
@@ -591,6 +592,8 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
         if par is None:            # keyframe no longer a state, or nothing matched it: a new keyframe follows
             return None, np.inf, "no_result"
         par_px = par * focal
+        if not state:
+            return None, par_px, ""
         if par_px < cfg.min_direction_parallax_px:
             return None, par_px, "low_parallax"
         if cfg.vio_two_view == "imu_rotation":
@@ -714,6 +717,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
 
             t0 = time.perf_counter()
             kf_parallax = None             # vio: this frame's parallax to the keyframe
+            state = True                   # vio: this frame is a state of the smoother (not one between states)
             if vio is not None:
                 # the IMU up to the first sample at or after t (the preintegration splits the interval that straddles
                 # t), and at the first frame over the still span the start state is found in
@@ -737,7 +741,8 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                     obs = klt_obs
                 else:
                     tf = time.perf_counter()
-                    c, kf_parallax, reason = keyframe_constraint(feat, t, (kp0, kp1, tv), j, klt_obs)
+                    state = vio.next_is_state
+                    c, kf_parallax, reason = keyframe_constraint(feat, t, (kp0, kp1, tv), j, klt_obs, state)
                     obs = klt_obs if tracker is None else tracker.update(feat, m if tv is not None else None,
                                                                          tv.inlier_mask if tv is not None else None)
                     f_ms += (time.perf_counter() - tf) * 1e3   # keyframe matching is frontend work
@@ -749,8 +754,8 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                     else:
                         stationary = j - kf[2] >= cfg.zupt_min_frames and kf_parallax < cfg.zupt_parallax_px
                     vio.add_frame(t, c, stationary=stationary, tracks=obs, no_view_reason=reason)
-                    if kf_parallax > cfg.keyframe_parallax_px or j - kf[2] >= cfg.keyframe_max_frames:
-                        kf = (t, feat, j, klt_obs)
+                    if state and (kf_parallax > cfg.keyframe_parallax_px or j - kf[2] >= cfg.keyframe_max_frames):
+                        kf = (t, feat, j, klt_obs)     # (a keyframe must be a state of the smoother)
                 recent_obs.append((j, obs))
             elif prev_feat is not None:
                 vo_results.append(tv)
@@ -763,7 +768,8 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
                     index=int(k), t_ns=t, keypoints_px=feat.keypoints_px if detected(j) else None,
                     inliers=pair.get("inliers"),
                     parallax_px=float(kf_parallax) if kf_parallax is not None and np.isfinite(kf_parallax) else None,
-                    visual_factor=None if fails is None or j == 0 else fails == fails_before, backend_ms=back_ms[-1]))
+                    visual_factor=None if fails is None or j == 0 or not state else fails == fails_before,
+                    backend_ms=back_ms[-1]))
                 fails_before = fails
             prev_feat, prev_t, prev_k, prev_j = feat, t, int(k), j
             bar.update(1)
@@ -788,6 +794,7 @@ def _run_sequence(seq: Sequence, cfg: RunConfig, progress: bool, record_frames: 
         estimator = {
             "visual_factors": int(vio.visual_frames),
             "frames_without_visual_factor": {r: int(vio.no_visual.get(r, 0)) for r in NO_VISUAL_REASONS},
+            "backend_states": int(vio.states),
             "smoother_resets": int(vio.resets), "smoother_refactorizations": int(vio.refactorizations),
             "zero_velocity_updates": int(vio.zupts),
             "backend_ms_p99": float(np.percentile(fm, 99)) if len(fm) else None,
@@ -1232,7 +1239,7 @@ SUMMARY_ROWS = (
     ("search space", "search_space_ratio", "{:.3f}"), ("frontend ms/frame", "frontend_ms_per_frame", "{:.1f}"),
     ("attention ms/frame", "attention_ms_per_frame", "{:.1f}"), ("backend ms/frame", "backend_ms_per_frame", "{:.1f}"),
     ("backend ms p99", "backend_ms_p99", "{:.1f}"), ("backend ms max", "backend_ms_max", "{:.0f}"),
-    ("visual factors", "visual_factors", "{:d}"),
+    ("smoother states", "backend_states", "{:d}"), ("visual factors", "visual_factors", "{:d}"),
     ("tracking failures", "tracking_failures", "{:d}"), ("smoother resets", "smoother_resets", "{:d}"),
     ("QR re-solves", "smoother_refactorizations", "{:d}"), ("zero-velocity updates", "zero_velocity_updates", "{:d}"),
     ("total (s)", "total_s", "{:.1f}"),

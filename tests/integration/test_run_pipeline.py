@@ -294,3 +294,19 @@ def test_learned_mask_on_another_aspect_ratio(tmp_path, capsys, caplog):
     wide = open_sequence("kitti", seq)
     for mask in ("learned", "random"):                 # the fair control's blocks are the learned mask's
         assert _MaskMaker(RunConfig(mask=mask), wide, (188, 620)).grid == (10, 34)
+
+
+def test_states_every_third_frame_give_every_frame_a_pose(synth_short, tmp_path, capsys):
+    """``vio.state_every: 3`` on the 4 s synthetic sequence: 27 smoother states of 81 frames, a trajectory row for
+    every frame, each state with or without a visual factor counted (the frames between states are neither), and
+    the estimate on the trajectory (measured: 21 states with a visual factor, ATE 0.010 m)."""
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("vio:\n  state_every: 3\n")
+    rc, _, _ = _run(capsys, "run", "--dataset", "synthetic", "--path", str(synth_short), "--mask", "none",
+                    "--init", "groundtruth", "--config", str(cfg), "--out", str(tmp_path / "r"), "--quiet")
+    assert rc == 0
+    rec = json.loads((tmp_path / "r" / "metrics.json").read_text())
+    assert rec["frames"] == len(read_tum(tmp_path / "r" / "trajectory.tum").t_ns) == 81
+    assert rec["backend_states"] == 27 and rec["smoother_resets"] == 0
+    assert rec["visual_factors"] + sum(rec["frames_without_visual_factor"].values()) == 26
+    assert rec["visual_factors"] > 13 and rec["ate_rmse_m"] < 0.05, (rec["visual_factors"], rec["ate_rmse_m"])

@@ -1,5 +1,7 @@
 """backend.vio: interface, tracking failures, the IMU gate, closed-form accuracy."""
 
+import dataclasses
+
 import gtsam
 import numpy as np
 import pytest
@@ -143,6 +145,31 @@ def test_a_bias_per_block_of_frames_tracks_the_closed_form_motion(smoother, prio
         assert changes.tolist() == [6, 12, 14, 20, 26, 28, 34, 40, 42, 48, 54, 56]
     with pytest.raises(BackendError, match="bias_every"):
         VioConfig(bias_every=0)
+
+
+@pytest.mark.parametrize("smoother,prior", [("isam2", "diagonal"), ("fixed_lag", "diagonal"),
+                                            ("windowed", "diagonal"), ("windowed", "joint")])
+def test_states_every_third_frame_track_the_closed_form_motion(smoother, prior):
+    """state_every 3: states at frames 0, 3, 6, … (21 of 61 frames over 3 s), the IMU preintegrated from one to the
+    next; a two-view result goes from the previous state to the new one (the pipeline's keyframes are states). The
+    frames between states come from their state and the IMU, as exact as the states (measured 5e-7 m); a result at a frame
+    between states is not used, and one whose reference frame is not a state adds no factor (a failure)."""
+    scene, s, cam = _setup(config=VioConfig(smoother=smoother, lag_s=1.0, window_s=0.7, window_prior=prior,
+                                            state_every=3, bias_every=3))
+    for k in range(1, len(cam)):
+        ref = k - 1 if k == 30 else k - (k - 1) % 3 - 1      # the previous state (at 30: a frame between states)
+        assert s.next_is_state == (k % 3 == 0)
+        s.add_frame(int(cam[k]), dataclasses.replace(_true_constraint(scene, cam[ref], cam[k]), ref_t_ns=int(cam[ref])))
+    est = s.estimate()
+    err = [np.linalg.norm(est.T_world_body[k, :3, 3] - scene.pose(t * 1e-9)[:3, 3]) for k, t in enumerate(cam)]
+    verr = [np.linalg.norm(est.velocity[k] - scene.velocity(t * 1e-9)) for k, t in enumerate(cam)]
+    assert len(est) == len(cam) and max(err) < 1e-4 and max(verr) < 1e-3, (max(err), max(verr))
+    assert s.states == 21 and s.tracking_failures == 1 and s.no_visual == {"no_result": 1}
+    assert s.visual_frames == 19
+    with pytest.raises(BackendError, match="multiple of state_every"):
+        VioConfig(state_every=4)                   # landmark_every 6
+    with pytest.raises(BackendError, match="state_every"):
+        VioConfig(state_every=0)
 
 
 def _landmark_flight(mode: str, speed_m_s: float = 0.05, seconds: float = 3.0) -> tuple[float, dict]:
