@@ -522,6 +522,7 @@ class VioSmoother:
             except RuntimeError as exc:
                 nav, b_a = self._recover(a, nav, b, ts, exc)
                 self._anchor = (a, nav, b_a)
+                self._newest[a] = _state_arrays(nav, b_a)
                 x_pred = self._pim.predict(nav, b_a)
         if self.config.zupt_imu_sigmas > 0:
             self._imu_still(t_prev, t_ns, b_a, x_pred.pose().rotation().matrix())

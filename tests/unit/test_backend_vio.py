@@ -397,3 +397,31 @@ def test_a_failed_window_restarts_from_the_prediction_and_keeps_every_state():
         assert np.array_equal(est.T_world_body[i], newest[i][0]) and np.array_equal(est.velocity[i], newest[i][1])
     err = [np.linalg.norm(est.T_world_body[k, :3, 3] - scene.pose(t * 1e-9)[:3, 3]) for k, t in enumerate(cam)]
     assert max(err) < 0.02, max(err)
+
+
+def test_a_window_that_fails_between_states_restarts_at_its_last_state():
+    """state_every 3, 0.7 s windows: the first window ends at state 15 (the first state at or after 0.7 s) and the
+    next window is prepared at frame 16, between states. A window that fails there (and whose QR re-solve fails
+    too) restarts at state 15 from its value: one reset, every frame keeps a pose, the states of the broken window
+    their values from when they were newest, and the frames after it go on from state 15."""
+    scene, s, cam = _setup(2.0, VioConfig(window_s=0.7, state_every=3, bias_every=3))
+
+    class Broken:                          # a window whose every call fails (as after a numerical failure)
+        def __getattr__(self, name):
+            def fail(*a, **k):
+                raise RuntimeError("IndeterminantLinearSystemException")
+            return fail
+
+    for k in range(1, len(cam)):
+        if k == 16:
+            assert s._rewindow_due is not None and s._rewindow_due[0] == 15
+            newest = dict(s._newest)
+            s._smoother = Broken()
+        ref = k - (k - 1) % 3 - 1
+        s.add_frame(int(cam[k]), dataclasses.replace(_true_constraint(scene, cam[ref], cam[k]), ref_t_ns=int(cam[ref])))
+    est = s.estimate()
+    assert s.resets == 1 and len(est) == len(cam) and sorted(newest) == [0, 3, 6, 9, 12, 15]
+    for i in (0, 3, 6, 9, 12):             # the broken window's states: their values when they were newest
+        assert np.array_equal(est.T_world_body[i], newest[i][0]) and np.array_equal(est.velocity[i], newest[i][1])
+    err = [np.linalg.norm(est.T_world_body[k, :3, 3] - scene.pose(t * 1e-9)[:3, 3]) for k, t in enumerate(cam)]
+    assert max(err) < 0.02, max(err)
