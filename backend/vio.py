@@ -211,7 +211,7 @@ class VioConfig:
                                           #   per frame. 6 (session 45, rule S06): backend median 0.4 instead of
                                           #   2.4 ms a frame, but the landmark frames' iSAM2 update is as slow
                                           #   (3.1 vs 2.9 ms median) and validation replays 230-239, learned mask,
-                                          #   median 0.0480 vs 0.0425 m (worse by > 5 mm on 4): not default
+                                          #   median 0.0480 vs 0.0425 m (worse by > 5 mm on 3 of 10): not default
     max_new_landmarks: int = 25           # … and at most this many created per keyframe (longest tracks first;
                                           #   15 starved the ramp-in of a 3 s fisheye test sequence: it diverged)
 
