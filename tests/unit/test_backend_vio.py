@@ -32,6 +32,21 @@ def _true_constraint(scene, t0, t1, n=100):
     return TwoViewConstraint(T[:3, :3], T[:3, 3] / np.linalg.norm(T[:3, 3]), n)
 
 
+def _true_constraint_from(scene, t_ref, t1):
+    """The true two-view result from the frame at ``t_ref`` (an earlier state, as the pipeline's keyframes) to
+    ``t1``."""
+    return dataclasses.replace(_true_constraint(scene, t_ref, t1), ref_t_ns=int(t_ref))
+
+
+class _BrokenWindow:
+    """A window whose every call fails (as after a numerical failure)."""
+
+    def __getattr__(self, name):
+        def fail(*a, **k):
+            raise RuntimeError("IndeterminantLinearSystemException")
+        return fail
+
+
 @pytest.mark.parametrize("smoother,prior", [("isam2", "diagonal"), ("fixed_lag", "diagonal"),
                                             ("windowed", "diagonal"), ("windowed", "joint")])
 def test_exact_constraints_track_the_closed_form_motion(smoother, prior):
@@ -152,14 +167,14 @@ def test_a_bias_per_block_of_frames_tracks_the_closed_form_motion(smoother, prio
 def test_states_every_third_frame_track_the_closed_form_motion(smoother, prior):
     """state_every 3: states at frames 0, 3, 6, … (21 of 61 frames over 3 s), the IMU preintegrated from one to the
     next; a two-view result goes from the previous state to the new one (the pipeline's keyframes are states). The
-    frames between states come from their state and the IMU, as exact as the states (measured 5e-7 m); a result at a frame
-    between states is not used, and one whose reference frame is not a state adds no factor (a failure)."""
+    frames between states come from their state and the IMU, as exact as the states (measured 5e-7 m); a result at
+    a frame between states is not used, and one whose reference frame is not a state adds no factor (a failure)."""
     scene, s, cam = _setup(config=VioConfig(smoother=smoother, lag_s=1.0, window_s=0.7, window_prior=prior,
                                             state_every=3, bias_every=3))
     for k in range(1, len(cam)):
         ref = k - 1 if k == 30 else k - (k - 1) % 3 - 1      # the previous state (at 30: a frame between states)
         assert s.next_is_state == (k % 3 == 0)
-        s.add_frame(int(cam[k]), dataclasses.replace(_true_constraint(scene, cam[ref], cam[k]), ref_t_ns=int(cam[ref])))
+        s.add_frame(int(cam[k]), _true_constraint_from(scene, cam[ref], cam[k]))
     est = s.estimate()
     err = [np.linalg.norm(est.T_world_body[k, :3, 3] - scene.pose(t * 1e-9)[:3, 3]) for k, t in enumerate(cam)]
     verr = [np.linalg.norm(est.velocity[k] - scene.velocity(t * 1e-9)) for k, t in enumerate(cam)]
@@ -380,16 +395,10 @@ def test_a_failed_window_restarts_from_the_prediction_and_keeps_every_state():
     the states of the broken window keep their values from when they were newest, and the run goes on."""
     scene, s, cam = _setup(2.0)
 
-    class Broken:                          # a window whose every call fails (as after a numerical failure)
-        def __getattr__(self, name):
-            def fail(*a, **k):
-                raise RuntimeError("IndeterminantLinearSystemException")
-            return fail
-
     for k in range(1, len(cam)):
         if k == 20:
             newest = dict(s._newest)
-            s._smoother = Broken()
+            s._smoother = _BrokenWindow()
         s.add_frame(int(cam[k]), _true_constraint(scene, cam[k - 1], cam[k]))
     est = s.estimate()
     assert s.resets == 1 and len(est) == len(cam) and sorted(newest) == list(range(20))
@@ -406,19 +415,13 @@ def test_a_window_that_fails_between_states_restarts_at_its_last_state():
     their values from when they were newest, and the frames after it go on from state 15."""
     scene, s, cam = _setup(2.0, VioConfig(window_s=0.7, state_every=3, bias_every=3))
 
-    class Broken:                          # a window whose every call fails (as after a numerical failure)
-        def __getattr__(self, name):
-            def fail(*a, **k):
-                raise RuntimeError("IndeterminantLinearSystemException")
-            return fail
-
     for k in range(1, len(cam)):
         if k == 16:
             assert s._rewindow_due is not None and s._rewindow_due[0] == 15
             newest = dict(s._newest)
-            s._smoother = Broken()
+            s._smoother = _BrokenWindow()
         ref = k - (k - 1) % 3 - 1
-        s.add_frame(int(cam[k]), dataclasses.replace(_true_constraint(scene, cam[ref], cam[k]), ref_t_ns=int(cam[ref])))
+        s.add_frame(int(cam[k]), _true_constraint_from(scene, cam[ref], cam[k]))
     est = s.estimate()
     assert s.resets == 1 and len(est) == len(cam) and sorted(newest) == [0, 3, 6, 9, 12, 15]
     for i in (0, 3, 6, 9, 12):             # the broken window's states: their values when they were newest
