@@ -17,7 +17,9 @@ count as ``tracking_failures`` — the run never stops for them. A result withou
 Landmarks (``VioConfig.landmarks``, default on): feature tracks (``TrackObservations``; the pipeline feeds KLT
 tracks, ``frontend/tracking.py``) become 3-D points ``L(j)`` with Huber-robust ``GenericProjectionFactorCal3_S2``
 reprojection factors on ``C(k)`` every ``landmark_every`` frames, once a track has ``landmark_min_obs`` observations
-with enough parallax; a landmark takes at most ``landmark_max_obs`` observations (bounded cliques).
+with enough parallax; a landmark enters with at most its track's latest ``landmark_new_obs`` observations (how far
+back a landmark frame's update reaches into the Bayes tree) and takes at most ``landmark_max_obs`` in all (bounded
+cliques).
 
 Smoothers (``VioConfig.smoother``):
 - ``"windowed"`` (default): iSAM2 over a window of ``window_s`` seconds, restarted from its newest state and live
@@ -191,6 +193,17 @@ class VioConfig:
                                           #   better on 10 of 10 (median 0.043 vs 0.069 m); synthetic validation
                                           #   seeds 200-209 median 0.027 vs 0.036 m; backend p99 no higher
                                           #   (3 / 30: as accurate on two probes, p99 +5 ms)
+    landmark_new_obs: int = 6             # a track that becomes a landmark enters with at most its latest this many
+                                          #   observations (older ones are dropped while it waits; landmark_max_obs
+                                          #   caps it). Its oldest observation sets how far back the update must
+                                          #   re-eliminate the Bayes tree: on the recorded calls of validation
+                                          #   replay 230 the landmark frames' update took 1.5 ms in the median when
+                                          #   no new factor reached beyond 12 frames back, 4.6 ms at 49-96 frames.
+                                          #   6 instead of 20 (session 46, rule N, README "New landmarks from their
+                                          #   recent observations"): validation replays 230-239, learned mask,
+                                          #   median 0.0382 vs 0.0425 m (worse by > 5 mm on 1 of 10); synthetic
+                                          #   validation seeds 200-209 median 0.0305 vs 0.0276 m; whole runs of
+                                          #   replay 230 in turn, backend p99 14.58 vs 18.18 ms in the median
     max_landmarks: int = 60               # at most this many landmarks are tracked at once … (validation replay,
                                           #   full image: 120 → 0.137 m ATE, 60 ms backend p99 with QR; 60 →
                                           #   0.116 m, 20 ms with QR, 12 ms with Cholesky; 40 → 0.24 m, a reset)
@@ -243,6 +256,9 @@ class VioConfig:
             raise BackendError(f"VioConfig.factorization must be 'QR' or 'CHOLESKY', got {self.factorization!r}")
         if self.landmarks and not (self.pixel_sigma_px > 0 and self.landmark_min_obs >= 2):
             raise BackendError("VioConfig.pixel_sigma_px must be > 0 and landmark_min_obs >= 2")
+        if self.landmarks and self.landmark_new_obs < self.landmark_min_obs:
+            raise BackendError(f"VioConfig.landmark_new_obs ({self.landmark_new_obs}) must be >= landmark_min_obs "
+                               f"({self.landmark_min_obs}): no track could become a landmark")
         if self.bias_every < 1:
             raise BackendError(f"VioConfig.bias_every must be >= 1, got {self.bias_every}")
         if self.state_every < 1:
@@ -688,6 +704,7 @@ class VioSmoother:
         scales = ([1.0] * len(tids) if obs.sigma_scale is None
                   else np.asarray(obs.sigma_scale, float).reshape(-1).tolist())
         lms, tracks, max_obs = self._lm, self._tracks, cfg.landmark_max_obs
+        new_obs = min(cfg.landmark_new_obs, max_obs)   # what a waiting track keeps
         for tid in [t for t in live if t in lms and lms[t][2] >= max_obs]:
             del lms[tid]                       # long enough: the track goes on as a new landmark (bounded cliques)
         on_lm = [j for j, tid in enumerate(tids) if tid in lms]   # observations of live landmarks (index into tids)
@@ -727,8 +744,8 @@ class VioSmoother:
             if tr[0][0] < oldest:              # (observations are in state order) states still in the window
                 tr = tracks[tid] = [o for o in tr if o[0] >= oldest]
             tr.append((k, xy, sc))
-            if len(tr) > max_obs:
-                del tr[:-max_obs]              # a new landmark starts from its latest observations
+            if len(tr) > new_obs:
+                del tr[:-new_obs]              # a new landmark starts from its latest observations
         # new landmarks from the longest tracks with enough observations (capped)
         cand = [t for _, t in sorted((-len(tr), t) for t, tr in tracks.items()
                                      if len(tr) >= cfg.landmark_min_obs and t in live)]

@@ -196,9 +196,11 @@ def sequence_proxies(seq: Sequence, *, window_s: float | None = None, init: str 
 # one ulp, so the proxies keep GTSAM's per-variable marginals ("each"), bit for bit the session-31 start states.
 # Session 41 made landmarks span longer (VioConfig.landmark_every 6, landmark_max_obs 20); the proxies keep 3 / 10, so
 # the shipped checkpoint's documented training command gives the same weights. Session 44 made one IMU-bias variable
-# span 6 frames (VioConfig.bias_every 6); the proxies keep a bias per frame (1), for the same reason.
+# span 6 frames (VioConfig.bias_every 6); the proxies keep a bias per frame (1), for the same reason. Session 46 made a
+# new landmark enter with its track's latest 6 observations only (VioConfig.landmark_new_obs 6); the proxies keep all
+# of them (10, their landmark_max_obs).
 PROXY_VIO_OVERRIDES: dict = {"vio": VioConfig(window_marginals="each", landmark_every=3, landmark_max_obs=10,
-                                              bias_every=1)}
+                                              bias_every=1, landmark_new_obs=10)}
 
 
 def vio_estimate_config():

@@ -187,13 +187,14 @@ def test_states_every_third_frame_track_the_closed_form_motion(smoother, prior):
         VioConfig(state_every=0)
 
 
-def _landmark_flight(mode: str, speed_m_s: float = 0.05, seconds: float = 3.0) -> tuple[float, dict]:
+def _landmark_flight(mode: str, speed_m_s: float = 0.05, seconds: float = 3.0, **vio) -> tuple[float, dict, list]:
     """Position RMSE (m) of landmarks-only VIO (no two-view factor; the IMU's white noise weighed 30× its density, so
     the tracks carry the motion) on the constant-twist flight. 150 static points 5–9 m around the start, and (mode
     "equal" / "weighted") 60 points 3–4 m away that rise at ``speed_m_s``: a slow moving object whose tracks pass the
     triangulation checks. Observations: true projections + 0.5 px noise, 450 px focal length. "weighted": the moving
-    points' observations get sigma scale 10. Also returns how many reprojection factors took each sigma scale."""
-    scene, s, cam = _setup(seconds, VioConfig(gyro_noise_scale=30.0, accel_noise_scale=30.0))
+    points' observations get sigma scale 10. Also returns how many reprojection factors took each sigma scale, and
+    per landmark created (its frame, the states of the observations it entered with). ``vio``: VioConfig fields."""
+    scene, s, cam = _setup(seconds, VioConfig(gyro_noise_scale=30.0, accel_noise_scale=30.0, **vio))
     rng = np.random.default_rng(0)
     ang, r = rng.uniform(-1.5, 2.5, 150), rng.uniform(5, 9, 150)
     static = np.c_[r * np.cos(ang), r * np.sin(ang), rng.uniform(-1.5, 1.5, 150)]
@@ -208,6 +209,19 @@ def _landmark_flight(mode: str, speed_m_s: float = 0.05, seconds: float = 3.0) -
         return make(scale)
 
     s._pix_noise = counted
+    created: list = []
+    step = s._landmark_factors
+
+    def recorded(k, cam_k, obs, ts, graph, values, stamps):
+        n0 = graph.size()
+        n = step(k, cam_k, obs, ts, graph, values, stamps)
+        new = {key for key in values.keys() if gtsam.Symbol(key).chr() == ord("l")}
+        for key in new:
+            created.append((k, sorted(gtsam.Symbol(c).index() for i in range(n0, graph.size())
+                                      for c in graph.at(i).keys() if key in graph.at(i).keys() and c != key)))
+        return n
+
+    s._landmark_factors = recorded
     for k in range(1, len(cam)):
         t = cam[k] * 1e-9
         T_wc = scene.pose(t) @ T_BC
@@ -220,7 +234,7 @@ def _landmark_flight(mode: str, speed_m_s: float = 0.05, seconds: float = 3.0) -
         s.add_frame(int(cam[k]), None, tracks=TrackObservations(ids[ok], xy, sigma_scale=scale))
     est = s.estimate()
     truth = np.array([scene.pose(t * 1e-9)[:3, 3] for t in est.t_ns])
-    return float(np.sqrt(np.mean(np.sum((est.T_world_body[:, :3, 3] - truth) ** 2, axis=1)))), scales
+    return float(np.sqrt(np.mean(np.sum((est.T_world_body[:, :3, 3] - truth) ** 2, axis=1)))), scales, created
 
 
 def test_observations_with_a_larger_sigma_scale_weigh_less():
@@ -228,12 +242,29 @@ def test_observations_with_a_larger_sigma_scale_weigh_less():
     equal-weight estimate off (measured 0.144 m RMSE, against 0.019 m with the static points alone); with sigma
     scale 10 on its observations (as outside a keep mask) 0.013 m. (With landmarks every 3rd frame, up to 10
     observations, before session 41: 0.135 / 0.008 / 0.029 m.)"""
-    static, _ = _landmark_flight("static")
-    equal, eq_scales = _landmark_flight("equal")
-    weighted, w_scales = _landmark_flight("weighted")
+    static, _, _ = _landmark_flight("static")
+    equal, eq_scales, _ = _landmark_flight("equal")
+    weighted, w_scales, _ = _landmark_flight("weighted")
     assert static < 0.03 and equal > 0.1, (static, equal)
     assert weighted < 0.3 * equal and weighted < 0.05, (weighted, equal)
     assert set(eq_scales) == {1.0} and w_scales.get(10.0, 0) > 100     # the moving points' factors took scale 10
+
+
+def test_new_landmarks_enter_with_at_most_landmark_new_obs_recent_observations():
+    """landmark_new_obs: a waiting track keeps only its latest observations, so a new landmark's factors reach at
+    most (landmark_new_obs - 1) × landmark_every frames back. With 20 (the default before session 46) the flight's
+    landmarks enter with up to 5 observations reaching 24 frames back (measured); with 4, with 4 reaching 18 back,
+    and the flight is tracked as well (measured RMSE 0.0164 against 0.0185 m)."""
+    cfg = VioConfig()
+    wide, _, made_wide = _landmark_flight("static", landmark_new_obs=20)
+    narrow, _, made = _landmark_flight("static", landmark_new_obs=4)
+    assert made and made_wide
+    assert max(len(obs) for _, obs in made) == 4 and max(len(obs) for _, obs in made_wide) > 4
+    assert all(obs[-1] == k and k - obs[0] <= 3 * cfg.landmark_every for k, obs in made)
+    assert max(k - obs[0] for k, obs in made_wide) > 3 * cfg.landmark_every
+    assert narrow < 0.03 and wide < 0.03, (narrow, wide)
+    with pytest.raises(BackendError, match="landmark_new_obs"):
+        VioConfig(landmark_new_obs=2)
 
 
 def test_batched_triangulation_recovers_known_points_and_rejects_bad_ones():

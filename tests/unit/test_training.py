@@ -271,8 +271,8 @@ def test_defaults_are_the_shipped_recipe():
     stored = load_checkpoint(SHIPPED_CHECKPOINT)["train_config"]
     assert stored == to_dict(TrainConfig())
     # its proxies came from run's VIO with every current default but the window marginals' computation, the
-    # landmarks' span and the bias per frame (bitwise)
+    # landmarks' span, the bias per frame and the observations a new landmark enters with (bitwise)
     assert PROXY_VIO_OVERRIDES == {"vio": VioConfig(window_marginals="each", landmark_every=3, landmark_max_obs=10,
-                                                    bias_every=1)}
+                                                    bias_every=1, landmark_new_obs=10)}
     assert TrainConfig().lr == 1e-4 and TrainConfig().consistency.inconsistent_weight == 8.0   # not vacuous
     assert TrainConfig().objective == "consistency" and TrainConfig().model.input_width == 384   # not vacuous
