@@ -239,9 +239,9 @@ def _landmark_flight(mode: str, speed_m_s: float = 0.05, seconds: float = 3.0, *
 
 def test_observations_with_a_larger_sigma_scale_weigh_less():
     """The mask as a factor weight (RunConfig.track_outside_sigma_scale): a slowly rising object's tracks pull the
-    equal-weight estimate off (measured 0.144 m RMSE, against 0.019 m with the static points alone); with sigma
-    scale 10 on its observations (as outside a keep mask) 0.013 m. (With landmarks every 3rd frame, up to 10
-    observations, before session 41: 0.135 / 0.008 / 0.029 m.)"""
+    equal-weight estimate off (measured 0.143 m RMSE, 0.144 before session 46's landmark_new_obs, against 0.019 m
+    with the static points alone); with sigma scale 10 on its observations (as outside a keep mask) 0.013 m. (With
+    landmarks every 3rd frame, up to 10 observations, before session 41: 0.135 / 0.008 / 0.029 m.)"""
     static, _, _ = _landmark_flight("static")
     equal, eq_scales, _ = _landmark_flight("equal")
     weighted, w_scales, _ = _landmark_flight("weighted")
